@@ -126,6 +126,7 @@ __all__ = [
     "FlatEarthTrajectory",
     "build_linearizer_tables",
     "default_linearizer_tables",
+    "write_default_linearizer_tables",
     "default_autopilot_params",
     "init_autopilot_state",
     "throttle_for_thrust",
@@ -357,6 +358,9 @@ def init_autopilot_state(yaw_rate_radps=0.0) -> AutopilotState:
 # ---------------------------------------------------------------------------
 
 
+_LEVEL_TRIMS = None
+
+
 def build_linearizer_tables(params: F16Params, airspeeds_mps, alt_m, *, g_mps2=STANDARD_GRAVITY_MPS2) -> LinearizerTables:
     """Elevator lineariser tables from level trims (thesis §4.3.2).
 
@@ -389,8 +393,10 @@ def build_linearizer_tables(params: F16Params, airspeeds_mps, alt_m, *, g_mps2=S
             f"2 positive airspeeds, got {v!r}"
         )
     params = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=_F), params)
-    trim = jax.jit(jax.vmap(lambda vk: trim_core(vk, alt_m, params, g_mps2=g_mps2)))
-    res = trim(jnp.asarray(v))
+    global _LEVEL_TRIMS
+    if _LEVEL_TRIMS is None:  # one compiled program per table length, shared by every c.g. and altitude
+        _LEVEL_TRIMS = jax.jit(jax.vmap(lambda vk, h, p, g: trim_core(vk, h, p, g_mps2=g), in_axes=(0, None, None, None)))
+    res = _LEVEL_TRIMS(jnp.asarray(v), jnp.asarray(alt_m, _F), params, jnp.asarray(g_mps2, _F))
     if not bool(jnp.all(res.converged)):
         bad = v[~np.asarray(res.converged)]
         raise ValueError(f"build_linearizer_tables: no level trim at {float(alt_m)} m for airspeeds {bad.tolist()} m/s")
@@ -414,16 +420,25 @@ DEFAULT_TABLE_AIRSPEEDS_MPS = tuple(float(x) for x in np.concatenate([np.arange(
 DEFAULT_TABLE_ALT_M = 3000.0
 
 
+#: c.g. positions whose default tables ship with jaxnav (``jaxnav/data/linearizer_tables.json``).
+SHIPPED_TABLE_XCG = (0.30, 0.35)
+_TABLES_FILE = "linearizer_tables.json"
+
+
 def default_linearizer_tables(xcg: float = 0.35) -> LinearizerTables:
-    """The default lineariser tables, computed once per c.g. position and cached.
+    """The default lineariser tables of ``default_params(xcg)``, computed once per c.g. position and cached.
 
     :func:`build_linearizer_tables` of ``default_params(xcg)`` on
     :data:`DEFAULT_TABLE_AIRSPEEDS_MPS` at :data:`DEFAULT_TABLE_ALT_M`
     (altitude hardly matters: the model's pitching moment at Q = 0 depends
-    on α and δe only). The cache key is ``float(xcg)``, so positional,
-    keyword and default calls and 0-d numpy/jax values of the same number
-    share one entry; the cached tables hold immutable jax arrays, so sharing
-    them between callers is safe.
+    on α and δe only). For the c.g. positions of :data:`SHIPPED_TABLE_XCG`
+    the result of exactly that computation is read from the package data
+    (written by :func:`write_default_linearizer_tables`; a test recomputes it),
+    which saves the forty-odd trims (≈ 10 s) at every start; other positions
+    are trimmed on first use. The cache key is ``float(xcg)``, so
+    positional, keyword and default calls and 0-d numpy/jax values of the
+    same number share one entry; the cached tables hold immutable jax arrays,
+    so sharing them between callers is safe.
 
     Args:
         xcg: c.g. position, fraction of c̄ (a concrete number, not a traced value).
@@ -443,9 +458,62 @@ def default_linearizer_tables(xcg: float = 0.35) -> LinearizerTables:
     return _linearizer_tables_cached(key)
 
 
+def _shipped_tables() -> dict:
+    import importlib.resources
+    import json
+
+    text = (importlib.resources.files("jaxnav") / "data" / _TABLES_FILE).read_text(encoding="utf-8")
+    return json.loads(text)
+
+
 @functools.lru_cache(maxsize=8)
 def _linearizer_tables_cached(xcg: float) -> LinearizerTables:
+    data = _shipped_tables()
+    for entry in data["tables"]:
+        if entry["xcg"] == xcg and tuple(data["airspeed_mps"]) == DEFAULT_TABLE_AIRSPEEDS_MPS and data["alt_m"] == DEFAULT_TABLE_ALT_M:
+            return LinearizerTables(**{k: jnp.asarray(np.asarray(entry[k], dtype=np.float64)) for k in LinearizerTables._fields})
     return build_linearizer_tables(default_params(xcg), DEFAULT_TABLE_AIRSPEEDS_MPS, DEFAULT_TABLE_ALT_M)
+
+
+def write_default_linearizer_tables(path=None) -> str:
+    """Recompute the shipped default tables (:data:`SHIPPED_TABLE_XCG`) and write them as JSON.
+
+    Run after any change to the F-16 model, its default parameters or the
+    trim: ``python -c "from jaxnav import control; control.write_default_linearizer_tables()"``
+    (writes into the installed package's data folder unless ``path`` is given).
+    Values are written with 17 significant digits (exact float64 round trip).
+
+    Args:
+        path: output file (default: ``jaxnav/data/linearizer_tables.json``).
+
+    Returns:
+        The path written.
+    """
+    import importlib.resources
+    import json
+
+    entries = []
+    for xcg in SHIPPED_TABLE_XCG:
+        tb = build_linearizer_tables(default_params(xcg), DEFAULT_TABLE_AIRSPEEDS_MPS, DEFAULT_TABLE_ALT_M)
+        entry = {"xcg": xcg}
+        entry.update({k: [float(v) for v in np.asarray(getattr(tb, k))] for k in LinearizerTables._fields})
+        entries.append(entry)
+    data = {
+        "description": "Elevator lineariser tables (thesis §4.3.2) of jaxnav.control.default_linearizer_tables: "
+        "wings-level level trims of jaxnav.aircraft.default_params(xcg) (Stevens & Lewis F-16) by jaxnav.trim.trim_core.",
+        "units": {"airspeed_mps": "m/s", "elevator_trim_rad": "rad", "alpha_trim_rad": "rad", "alpha_rad": "rad",
+                  "elevator_vs_alpha_rad": "rad", "alt_m": "m", "xcg": "fraction of mean aerodynamic chord"},
+        "regenerate": "python -c \"from jaxnav import control; control.write_default_linearizer_tables()\"",
+        "airspeed_mps": list(DEFAULT_TABLE_AIRSPEEDS_MPS),
+        "alt_m": DEFAULT_TABLE_ALT_M,
+        "tables": entries,
+    }
+    if path is None:
+        path = str(importlib.resources.files("jaxnav") / "data" / _TABLES_FILE)
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(data, fh, indent=1, ensure_ascii=False)
+        fh.write("\n")
+    return str(path)
 
 
 def elevator_feedforward_rad(airspeed_mps, alpha_rad, tables: LinearizerTables) -> jax.Array:

@@ -36,8 +36,9 @@ that of the segment chosen above, i.e. the *right-hand* segment at
 (the inside slope at ``xp[0]`` and ``xp[n−1]``).
 
 The corner gather is kept in one small kernel (:func:`_segment` plus the
-weighted sum) so that it can be replaced by a gather-free formulation on
-accelerators without touching any caller. Breakpoints must be strictly
+weighted sum). :func:`segment` exposes the search, so that several tables
+on one axis share a single search and are read by one slice of their stack
+(what the F-16 model does with its α tables). Breakpoints must be strictly
 increasing; this is checked when they are given as NumPy arrays or Python
 sequences (the usual case for tables stored with a model) and otherwise left
 to the caller, since traced values cannot be inspected.
@@ -49,7 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["EDGE_OPTIONS", "interp1d", "interp2d"]
+__all__ = ["EDGE_OPTIONS", "interp1d", "interp2d", "segment"]
 
 #: Allowed values of the ``edge`` option.
 EDGE_OPTIONS = ("clamp", "extrapolate")
@@ -244,3 +245,32 @@ def interp2d(x, y, xp, yp, fp, *, edge="clamp") -> jax.Array:
     f01 = fp_arr[i, j + 1]
     f11 = fp_arr[i + 1, j + 1]
     return (1.0 - u) * ((1.0 - t) * f00 + t * f10) + u * ((1.0 - t) * f01 + t * f11)
+
+
+def segment(x, xp, *, edge: str = "clamp") -> tuple[jax.Array, jax.Array]:
+    """Segment index i and fractional position t of ``x`` on ``xp`` (module docstring).
+
+    interp1d(x, xp, fp) = (1 − t) fp[i] + t fp[i+1]. Exposed so that several
+    tables on one axis can share a single search: the F-16 model slices its
+    stacked α tables once per evaluation (``lax.dynamic_slice`` at i, width 2).
+
+    Args:
+        x: query point(s), any shape (unit of ``xp``).
+        xp: breakpoints, shape (n,), n >= 2, strictly increasing.
+        edge: static option, "clamp" or "extrapolate" (see :func:`interp1d`).
+
+    Returns:
+        (i int32 in [0, n − 2], t), both of the shape of ``x``.
+
+    Example:
+        >>> import numpy as np
+        >>> i, t = segment(2.5, np.array([0.0, 2.0, 3.0]))
+        >>> int(i), float(t)
+        (1, 0.5)
+    """
+    edge = _check_edge(edge, "edge", "segment")
+    x_arr, xp_arr = _as_real(x), _as_real(xp)
+    _check_axis(xp, xp_arr, "xp", "segment")
+    dtype = _common_dtype(x_arr, xp_arr)
+    i, t = _segment(x_arr.astype(dtype), xp_arr.astype(dtype), edge)
+    return i.astype(jnp.int32), t

@@ -131,6 +131,7 @@ def _f64(x) -> jax.Array:
         "gamma_pole_per_s",
         "gamma_pole_tf_per_s",
         "airspeed_pole_per_s",
+        "airspeed_decel_pole_per_s",
         "dt_min_s",
         "dt_max_s",
         "near_waypoint_time_s",
@@ -154,8 +155,13 @@ class PlannerParams:
     of jaxnav: roll a = 2/s, body yaw rate b = 1/s, flight-path angle c =
     0.5/s (the guidance's waypoint aggressiveness ``gamma_gain_wp_per_s``
     makes the commanded flight-path rate 0.5 Δγ per second) and 1.5/s in
-    terrain-follow (``gamma_gain_tf_per_s``), airspeed 0.2/s (thrust loop
-    2000 N per m/s on about 9300 kg plus the drag change).
+    terrain-follow (``gamma_gain_tf_per_s``). The airspeed poles are fitted
+    to the flown closed loop as described next (the shipped ``simple_ins``
+    route, 0.1 s log, |V_T − V_D| > 2 m/s): 0.073/s while accelerating and
+    0.027/s while decelerating, rounded to 0.07/s and 0.03/s; with them the
+    planned arrival times of that route are within 5 s of the flown ones and
+    the flown path stays within 300 m of the planned one
+    (``tests/test_route_flight.py``).
 
     Fitting the poles to the flown model (the thesis: "empirically tested
     from simulations with the true model"): fly the closed loop with the same
@@ -174,7 +180,11 @@ class PlannerParams:
         yaw_rate_pole_per_s: b, body yaw-rate pole [1/s].
         gamma_pole_per_s: c, flight-path-angle pole on waypoint legs [1/s].
         gamma_pole_tf_per_s: c on terrain-follow legs [1/s].
-        airspeed_pole_per_s: d, airspeed pole [1/s].
+        airspeed_pole_per_s: d, airspeed pole while accelerating (V_T below
+            the command) [1/s].
+        airspeed_decel_pole_per_s: d while decelerating (V_T above the
+            command) [1/s]; the F-16 slows down on idle thrust and drag far
+            more slowly than it speeds up on military/afterburner thrust.
         dt_min_s: fine step near waypoints and in manoeuvres [s] (thesis 0.1 s).
         dt_max_s: coarse step in steady flight [s] (thesis 2 s).
         near_waypoint_time_s: fine steps while (distance − tolerance) <
@@ -193,7 +203,8 @@ class PlannerParams:
     yaw_rate_pole_per_s: float = 1.0
     gamma_pole_per_s: float = 0.5
     gamma_pole_tf_per_s: float = 1.5
-    airspeed_pole_per_s: float = 0.2
+    airspeed_pole_per_s: float = 0.07
+    airspeed_decel_pole_per_s: float = 0.03
     dt_min_s: float = 0.1
     dt_max_s: float = 2.0
     near_waypoint_time_s: float = 4.0
@@ -477,7 +488,8 @@ def _propagate(s: _Kin, roll_des, r_des, gamma_des, v_des, gamma_pole, dt, param
     phi1 = first_order_step(s.roll_rad, roll_des, params.roll_pole_per_s, dt)
     r1 = first_order_step(s.yaw_rate_radps, r_des, params.yaw_rate_pole_per_s, dt)
     gam1 = first_order_step(s.gamma_rad, gamma_des, gamma_pole, dt)
-    v1 = first_order_step(s.airspeed_mps, v_des, params.airspeed_pole_per_s, dt)
+    v_pole = jnp.where(s.airspeed_mps > v_des, params.airspeed_decel_pole_per_s, params.airspeed_pole_per_s)
+    v1 = first_order_step(s.airspeed_mps, v_des, v_pole, dt)
     rate0 = turn_rate_radps(s.roll_rad, s.yaw_rate_radps, s.airspeed_mps, g_mps2)
     rate1 = turn_rate_radps(phi1, r1, v1, g_mps2)
     dpsi = 0.5 * (rate0 + rate1) * dt

@@ -335,3 +335,18 @@ def test_gradient_of_tracking_cost_matches_finite_differences(ap):
     fd = (cost(2.0 + h) - cost(2.0 - h)) / (2 * h)
     assert np.isfinite(grad) and grad < 0.0  # a faster roll loop tracks the step better
     assert grad == pytest.approx(fd, rel=1e-4)
+
+
+def test_shipped_linearizer_tables_equal_fresh_trims():
+    """The package-data tables are what build_linearizer_tables computes now (regenerate them if this fails)."""
+    C._linearizer_tables_cached.cache_clear()
+    for xcg in C.SHIPPED_TABLE_XCG:
+        shipped = C.default_linearizer_tables(xcg)
+        fresh = C.build_linearizer_tables(default_params(xcg), C.DEFAULT_TABLE_AIRSPEEDS_MPS, C.DEFAULT_TABLE_ALT_M)
+        for name in C.LinearizerTables._fields:
+            np.testing.assert_allclose(getattr(shipped, name), getattr(fresh, name), rtol=0, atol=1e-12, err_msg=name)
+    # a position that is not shipped is trimmed on first use
+    other = C.default_linearizer_tables(0.32)
+    lo, hi = C.default_linearizer_tables(0.30), C.default_linearizer_tables(0.35)
+    el = np.asarray(other.elevator_trim_rad)
+    assert np.all((el - np.asarray(lo.elevator_trim_rad)) * (el - np.asarray(hi.elevator_trim_rad)) <= 1e-15)

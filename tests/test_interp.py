@@ -340,3 +340,24 @@ def test_non_increasing_host_breakpoints_raise_value_error():
         interp1d(0.5, np.array([0.0, 2.0, 2.0]), np.zeros(3))
     with pytest.raises(ValueError, match=r"yp must be strictly increasing"):
         interp2d(0.5, 0.5, [0.0, 1.0], [1.0, 0.0], np.zeros((2, 2)))
+
+
+def test_segment_reproduces_interp1d_and_interp2d_on_stacked_tables(rng):
+    """segment() + a weighted sum of a slice equals interp1d/interp2d (the F-16 model's shared lookups)."""
+    from jaxnav.interp import segment
+
+    xp, yp = _axis(rng, 9), _axis(rng, 6, lo=-1.0, hi=2.0)
+    tables = rng.normal(size=(3, 9, 6))
+    for edge in ("clamp", "extrapolate"):
+        for x, y in zip(_queries(rng, xp)[:60], _queries(rng, yp)[:60]):
+            i, t = segment(x, xp, edge=edge)
+            j, u = segment(y, yp, edge=edge)
+            assert i.dtype == jnp.int32 and 0 <= int(i) <= len(xp) - 2
+            one_d = (1.0 - t) * tables[0, int(i), 0] + t * tables[0, int(i) + 1, 0]
+            np.testing.assert_allclose(one_d, interp1d(x, xp, tables[0, :, 0], edge=edge), rtol=0, atol=1e-13)
+            c = tables[:, int(i) : int(i) + 2, int(j) : int(j) + 2]
+            two_d = (1 - u) * ((1 - t) * c[:, 0, 0] + t * c[:, 1, 0]) + u * ((1 - t) * c[:, 0, 1] + t * c[:, 1, 1])
+            want = [interp2d(x, y, xp, yp, tables[m], edge=edge) for m in range(3)]
+            np.testing.assert_allclose(two_d, want, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="edge"):
+        segment(0.0, xp, edge="nearest")

@@ -86,11 +86,14 @@ def test_every_step_applies_the_thesis_filters_with_its_own_step_length():
     p = run([wp(la, lo), wp(lb, lob, alt=1500.0, v=220.0), wp(lc, loc)], start())
     k = np.flatnonzero(p.valid)[:-1]
     e = lambda pole: np.exp(-pole * p.dt_s[k])  # noqa: E731
+    # airspeed: the accelerating pole below the command, the decelerating one above it
+    v_pole = np.where(p.airspeed_mps[k] > p.airspeed_des_mps[k], PP.airspeed_decel_pole_per_s, PP.airspeed_pole_per_s)
+    assert np.any(p.airspeed_mps[k] > p.airspeed_des_mps[k] + 1.0) and np.any(p.airspeed_mps[k] < p.airspeed_des_mps[k] - 1.0)
     for x, x_des, pole in (
         (p.roll_rad, p.roll_des_rad, PP.roll_pole_per_s),
         (p.yaw_rate_radps, p.yaw_rate_des_radps, PP.yaw_rate_pole_per_s),
         (p.gamma_rad, p.gamma_des_rad, PP.gamma_pole_per_s),
-        (p.airspeed_mps, p.airspeed_des_mps, PP.airspeed_pole_per_s),
+        (p.airspeed_mps, p.airspeed_des_mps, v_pole),
     ):
         np.testing.assert_allclose(x[k + 1], e(pole) * x[k] + (1.0 - e(pole)) * x_des[k], rtol=1e-12, atol=1e-13)
     assert {PP.dt_min_s, PP.dt_max_s} <= set(np.round(p.dt_s[k], 12))

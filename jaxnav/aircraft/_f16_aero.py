@@ -8,6 +8,12 @@ fraction, which is a linear extrapolation from the end segment — exactly
 :func:`jaxnav.interp.interp1d`/``interp2d`` with ``edge="extrapolate"``
 (see the data file's ``conventions.interpolation`` note). Inside the tables
 both are the same piecewise-linear interpolation.
+
+The lookups share their axes: one :func:`jaxnav.interp.segment` search per
+axis (α, δe, β, |β|) and one slice per group of stacked tables. That is the
+same arithmetic as ``interp1d``/``interp2d`` table by table, with four
+segment searches instead of twenty-two and four gathers instead of
+sixty-six (smaller compiled code and a faster vmapped step).
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxnav import atmosphere as _atm
-from jaxnav.interp import interp1d, interp2d
+from jaxnav.interp import segment
 
 __all__ = ["AirData", "F16AeroCoefficients", "aero_coefficients", "air_data"]
 
@@ -59,6 +65,19 @@ class F16AeroCoefficients(NamedTuple):
     Cl: jax.Array
     Cm: jax.Array
     Cn: jax.Array
+
+
+def _bilinear(seg_x, tables, seg_y) -> jax.Array:
+    """(m,) bilinear lookups (Stevens & Lewis App. A.8) of m tables of shape (n, k) sharing both axes.
+
+    One (m, 2, 2) slice of the stacked tables at the segments (i, t) and
+    (j, u), then (1−u)((1−t) f00 + t f10) + u((1−t) f01 + t f11) as
+    :func:`jaxnav.interp.interp2d`.
+    """
+    (i, t), (j, u) = seg_x, seg_y
+    zero = jnp.zeros((), jnp.int32)
+    c = jax.lax.dynamic_slice(jnp.stack(tables), (zero, i, j), (len(tables), 2, 2))
+    return (1.0 - u) * ((1.0 - t) * c[:, 0, 0] + t * c[:, 1, 0]) + u * ((1.0 - t) * c[:, 0, 1] + t * c[:, 1, 1])
 
 
 def air_data(airspeed_mps, alt_m, params, atmosphere: str = "adc") -> AirData:
@@ -144,51 +163,29 @@ def aero_coefficients(
     dr = rudder_rad * _RAD_TO_DEG / t.rudder_norm_deg
     p, q, r = omega_b_radps[0], omega_b_radps[1], omega_b_radps[2]
 
-    def on_alpha(table):
-        return interp1d(alpha, t.alpha_deg, table, edge=_EX)
-
-    def on_alpha_el(table):
-        return interp2d(alpha, el, t.alpha_deg, t.elevator_deg, table, edge=_EX)
-
-    def on_alpha_beta(table):
-        return interp2d(alpha, beta, t.alpha_deg, t.beta_deg, table, edge=_EX)
-
     sign_beta = jnp.where(beta >= 0.0, 1.0, -1.0)
     abs_beta = jnp.abs(beta)
-
-    def odd_in_beta(table):
-        return sign_beta * interp2d(alpha, abs_beta, t.alpha_deg, t.abs_beta_deg, table, edge=_EX)
+    ia, ta = segment(alpha, t.alpha_deg, edge=_EX)
+    seg_e = segment(el, t.elevator_deg, edge=_EX)
+    seg_b = segment(beta, t.beta_deg, edge=_EX)
+    seg_ab = segment(abs_beta, t.abs_beta_deg, edge=_EX)
+    # 1-D α tables: one (10, 2) slice at the α segment
+    rows = jax.lax.dynamic_slice_in_dim(jnp.stack([t.CXq, t.CYr, t.CYp, t.CZ, t.CZq, t.Clr, t.Clp, t.Cmq, t.Cnr, t.Cnp]), ia, 2, axis=1)
+    cxq, cyr, cyp, cz0, czq, clr, clp, cmq, cnr, cnp = (1.0 - ta) * rows[:, 0] + ta * rows[:, 1]
+    cx0, cm0 = _bilinear((ia, ta), [t.CX, t.CM], seg_e)
+    cl0, cn0 = _bilinear((ia, ta), [t.CL, t.CN], seg_ab)
+    dlda, dldr, dnda, dndr = _bilinear((ia, ta), [t.DLDA, t.DLDR, t.DNDA, t.DNDR], seg_b)
 
     tvt = 0.5 / airspeed_mps
     b2v = params.span_m * tvt
     cq = params.chord_m * q * tvt
     dx = params.xcgr - params.xcg
 
-    cx = on_alpha_el(t.CX) + cq * on_alpha(t.CXq)
-    cy = (
-        t.CY_per_beta_deg * beta
-        + t.CY_aileron * da
-        + t.CY_rudder * dr
-        + b2v * (on_alpha(t.CYr) * r + on_alpha(t.CYp) * p)
-    )
+    cx = cx0 + cq * cxq
+    cy = t.CY_per_beta_deg * beta + t.CY_aileron * da + t.CY_rudder * dr + b2v * (cyr * r + cyp * p)
     beta_ratio = beta / t.CZ_beta_scale_deg
-    cz = (
-        on_alpha(t.CZ) * (1.0 - beta_ratio * beta_ratio)
-        + t.CZ_elevator * (el / t.elevator_norm_deg)
-        + cq * on_alpha(t.CZq)
-    )
-    cl = (
-        odd_in_beta(t.CL)
-        + on_alpha_beta(t.DLDA) * da
-        + on_alpha_beta(t.DLDR) * dr
-        + b2v * (on_alpha(t.Clr) * r + on_alpha(t.Clp) * p)
-    )
-    cm = on_alpha_el(t.CM) + cq * on_alpha(t.Cmq) + cz * dx
-    cn = (
-        odd_in_beta(t.CN)
-        + on_alpha_beta(t.DNDA) * da
-        + on_alpha_beta(t.DNDR) * dr
-        + b2v * (on_alpha(t.Cnr) * r + on_alpha(t.Cnp) * p)
-        - cy * dx * params.chord_m / params.span_m
-    )
+    cz = cz0 * (1.0 - beta_ratio * beta_ratio) + t.CZ_elevator * (el / t.elevator_norm_deg) + cq * czq
+    cl = sign_beta * cl0 + dlda * da + dldr * dr + b2v * (clr * r + clp * p)
+    cm = cm0 + cq * cmq + cz * dx
+    cn = sign_beta * cn0 + dnda * da + dndr * dr + b2v * (cnr * r + cnp * p) - cy * dx * params.chord_m / params.span_m
     return F16AeroCoefficients(cx, cy, cz, cl, cm, cn)

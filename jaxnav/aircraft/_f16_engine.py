@@ -14,9 +14,10 @@ gives 20 000 lbf (89.0 kN) at sea level, Mach 0, rising to 28 886 lbf
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
-from jaxnav.interp import interp2d
+from jaxnav.interp import segment
 
 __all__ = [
     "engine_command_pct",
@@ -133,12 +134,12 @@ def engine_thrust_N(power_pct, alt_m, mach, params):
     """
     e = params.engine
 
-    def table(values):
-        return interp2d(mach, alt_m, e.mach, e.alt_m, values, edge="extrapolate")
-
-    t_idle = table(e.thrust_idle_N)
-    t_mil = table(e.thrust_mil_N)
-    t_max = table(e.thrust_max_N)
+    # the three tables share both axes: one segment search per axis, one slice
+    i, t = segment(mach, e.mach, edge="extrapolate")
+    j, u = segment(alt_m, e.alt_m, edge="extrapolate")
+    zero = jnp.zeros((), jnp.int32)
+    c = jax.lax.dynamic_slice(jnp.stack([e.thrust_idle_N, e.thrust_mil_N, e.thrust_max_N]), (zero, i, j), (3, 2, 2))
+    t_idle, t_mil, t_max = (1.0 - u) * ((1.0 - t) * c[:, 0, 0] + t * c[:, 1, 0]) + u * ((1.0 - t) * c[:, 0, 1] + t * c[:, 1, 1])
     p_mil = e.mil_power_pct
     dry = t_idle + (t_mil - t_idle) * (power_pct / p_mil)
     wet = t_mil + (t_max - t_mil) * ((power_pct - p_mil) / p_mil)
