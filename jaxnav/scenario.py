@@ -442,6 +442,11 @@ class SubsystemConfig:
         fly_on_estimated_nav: the guidance flies on the external INS'
             estimate instead of the truth (the thesis' "Navigation Simulator
             with Control Input", App. B §7.2); needs ``external_ins``.
+        baro_aiding: the external INS' vertical channel is held by the
+            third-order baro-inertial loop fed with the barometer
+            (``sensors.baro``; thesis §3.6); needs ``external_ins``. Off, the
+            external INS is pure inertial and its vertical channel diverges
+            (time constant ≈ 570 s).
     """
 
     true_ins: bool = True
@@ -450,6 +455,7 @@ class SubsystemConfig:
     gcas: bool = True
     ground_detection: bool = True
     fly_on_estimated_nav: bool = False
+    baro_aiding: bool = False
 
 
 @dataclass(frozen=True)
@@ -1244,6 +1250,9 @@ def _check_subsystems(s: SubsystemConfig):
     if s.fly_on_estimated_nav and not s.external_ins:
         return [("fly_on_estimated_nav", "got true with external_ins = false; allowed: true only when "
                                          "external_ins is true (the estimate comes from the external INS)")]
+    if s.baro_aiding and not s.external_ins:
+        return [("baro_aiding", "got true with external_ins = false; allowed: true only when "
+                                "external_ins is true (the loop aids the external INS)")]
     return []
 
 
@@ -1254,6 +1263,7 @@ _SUBSYSTEMS = _table(SubsystemConfig, {
     "gcas": _boolean,
     "ground_detection": _boolean,
     "fly_on_estimated_nav": _boolean,
+    "baro_aiding": _boolean,
 }, check=_check_subsystems)
 
 _OUTPUTS = _table(OutputConfig, {

@@ -67,10 +67,20 @@ import jax.numpy as jnp
 from jaxnav import control, earth, guidance, rotations, terrain
 from jaxnav.aircraft import F16Config, F16Controls, F16Params, F16State, f16_derivative, f16_outputs
 from jaxnav.integrate import RK4
-from jaxnav.nav import error_model, imu
+from jaxnav.nav import baro, error_model, imu
 from jaxnav.nav.ins_montecarlo import KEY_IMU_ERRORS, KEY_IMU_NOISE, KEY_INITIAL_NAV
 from jaxnav.nav.sensors import ideal_imu_from_body_motion
-from jaxnav.nav.strapdown import NavErrors, NavState, nav_errors, renormalize, strapdown_derivative
+from jaxnav.nav.strapdown import (
+    BaroGains,
+    BaroLoopState,
+    NavErrors,
+    NavState,
+    baro_gains,
+    nav_errors,
+    renormalize,
+    strapdown_derivative,
+    strapdown_derivative_baro,
+)
 from jaxnav.nav.supervisor import (
     SupervisorFlags,
     SupervisorState,
@@ -104,6 +114,12 @@ __all__ = [
 ]
 
 _F = jnp.float64
+
+#: fold_in ids of the barometer streams of a draw (after the IMU's 0, 1 and the initial error's 2).
+KEY_BARO_ERRORS = 3
+KEY_BARO_NOISE = 4
+#: Time constant of the default baro-inertial loop [s] (all three error poles at −1/τ).
+BARO_TIME_CONSTANT_S = 30.0
 
 
 def _f(x) -> jax.Array:
@@ -182,6 +198,11 @@ class SimConfig:
         fly_on_estimated_nav: guidance and autopilot read position, velocity
             and attitude from the external INS instead of the truth (air data,
             body rates and load factors stay the aircraft's own).
+        baro_aiding: the external INS runs the third-order baro-inertial
+            vertical channel (:func:`jaxnav.nav.strapdown.strapdown_derivative_baro`,
+            gains ``SimParams.baro_gains``) on the barometer sample
+            h̃_k = baro_measure(h_true(t_k)) held over the step; off, it is
+            pure inertial.
         f16: static :class:`jaxnav.aircraft.F16Config`.
     """
 
@@ -192,6 +213,7 @@ class SimConfig:
     external_ins: bool = True
     ground_detection: bool = True
     fly_on_estimated_nav: bool = False
+    baro_aiding: bool = False
     f16: F16Config = F16Config()
 
     def __post_init__(self):
@@ -201,7 +223,7 @@ class SimConfig:
                 raise ValueError(f"SimConfig.solver must be a jaxnav.integrate solver (init/step/reset), got {s!r}")
         if not (isinstance(self.dt_s, (int, float)) and 0.0 < float(self.dt_s) <= 0.1):
             raise ValueError(f"SimConfig.dt_s must be a number in (0, 0.1] s, got {self.dt_s!r}")
-        for name in ("true_ins", "supervisor", "external_ins", "ground_detection", "fly_on_estimated_nav"):
+        for name in ("true_ins", "supervisor", "external_ins", "ground_detection", "fly_on_estimated_nav", "baro_aiding"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"SimConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if not self.true_ins:
@@ -210,6 +232,8 @@ class SimConfig:
             )
         if self.fly_on_estimated_nav and not self.external_ins:
             raise ValueError("SimConfig.fly_on_estimated_nav=True needs external_ins=True")
+        if self.baro_aiding and not self.external_ins:
+            raise ValueError("SimConfig.baro_aiding=True needs external_ins=True")
 
 
 class SimParams(NamedTuple):
@@ -226,6 +250,8 @@ class SimParams(NamedTuple):
         open_loop: () bool; True holds the initial (trim) controls for the
             whole run (guidance still runs and is logged), e.g. for open-loop
             checks of the dynamics.
+        baro_gains: :class:`jaxnav.nav.strapdown.BaroGains` of the external
+            INS' baro-inertial loop (used with ``SimConfig.baro_aiding``).
     """
 
     aircraft: F16Params
@@ -236,6 +262,7 @@ class SimParams(NamedTuple):
     thresholds: SupervisorThresholds
     envelope: EnvelopeLimits
     open_loop: jax.Array
+    baro_gains: BaroGains = None
 
 
 class SimInit(NamedTuple):
@@ -250,6 +277,8 @@ class SimInit(NamedTuple):
         ins_error_mean: (9,) mean of the initial external-INS error
             (δp_NED [m], δv_NED [m/s], ψ [rad], :func:`jaxnav.nav.strapdown.nav_errors` convention).
         ins_error_std: (9,) its standard deviation.
+        baro_spec: :class:`jaxnav.nav.baro.BaroErrorSpec` of the barometer
+            (drawn per trajectory; used with ``SimConfig.baro_aiding``).
     """
 
     aircraft: F16State
@@ -258,6 +287,7 @@ class SimInit(NamedTuple):
     imu_spec: imu.ImuErrorSpec
     ins_error_mean: jax.Array
     ins_error_std: jax.Array
+    baro_spec: baro.BaroErrorSpec = None
 
 
 class SimSetup(NamedTuple):
@@ -274,10 +304,15 @@ class StepInputs(NamedTuple):
     Attributes:
         imu_errors: :class:`jaxnav.nav.imu.ImuErrors` drawn for this trajectory.
         noise_key: the trajectory's IMU noise key (sample k at major step k).
+        baro_errors: :class:`jaxnav.nav.baro.BaroErrors` drawn for this
+            trajectory (None without a ``SimInit.baro_spec``).
+        baro_key: the trajectory's barometer noise key.
     """
 
     imu_errors: imu.ImuErrors
     noise_key: jax.Array
+    baro_errors: baro.BaroErrors = None
+    baro_key: jax.Array = None
 
 
 class SimState(NamedTuple):
@@ -297,6 +332,8 @@ class SimState(NamedTuple):
             (None without ``external_ins``).
         k: () int32 major-step counter (t = k T).
         health: :class:`Health`.
+        baro_loop: :class:`jaxnav.nav.strapdown.BaroLoopState` of the
+            external INS' vertical channel (zero without ``baro_aiding``).
     """
 
     aircraft: F16State
@@ -311,6 +348,7 @@ class SimState(NamedTuple):
     ext_solver_state: Any
     k: jax.Array
     health: Health
+    baro_loop: BaroLoopState
 
 
 class SimLog(NamedTuple):
@@ -436,6 +474,14 @@ def _ext_field(t, y, args):
     return strapdown_derivative(y, f_meas, w_meas)
 
 
+def _ext_field_baro(t, y, args):
+    """External INS with the baro-inertial vertical channel (:func:`jaxnav.nav.strapdown.strapdown_derivative_baro`)."""
+    del t
+    nav, loop = y
+    f_meas, w_meas, h_baro, gains = args
+    return strapdown_derivative_baro(nav, loop, f_meas, w_meas, h_baro, gains)
+
+
 def _dcm_log(C) -> jax.Array:
     """Rotation vector φ with expm(skew(φ)) = C (inverse of Rodrigues' formula), via the quaternion.
 
@@ -533,6 +579,8 @@ def draw_inputs(init: SimInit, key, draw_index=0) -> tuple[StepInputs, NavState]
 
         k_i = fold_in(key, i);  errors = draw_imu_errors(fold_in(k_i, KEY_IMU_ERRORS), spec)
         noise_key = fold_in(k_i, KEY_IMU_NOISE)
+        baro errors = draw_baro_errors(fold_in(k_i, KEY_BARO_ERRORS), baro_spec),
+        baro_key = fold_in(k_i, KEY_BARO_NOISE)   (when ``init.baro_spec`` is given)
         δx0 = mean + std ⊙ z,  z ~ N(0, I₉) from fold_in(k_i, KEY_INITIAL_NAV)
         ext_nav0 = orth(perturb_nav(nav0, δx0))   (:func:`jaxnav.nav.error_model.perturb_nav`)
 
@@ -550,7 +598,12 @@ def draw_inputs(init: SimInit, key, draw_index=0) -> tuple[StepInputs, NavState]
     z = jax.random.normal(jax.random.fold_in(k_i, KEY_INITIAL_NAV), (9,), dtype=_F)
     dx = _f(init.ins_error_mean) + _f(init.ins_error_std) * z
     ext0 = renormalize(error_model.perturb_nav(init.nav, dx))
-    return StepInputs(errors, noise_key), ext0
+    if init.baro_spec is None:
+        baro_errors, baro_key = None, None
+    else:
+        baro_errors = baro.draw_baro_errors(jax.random.fold_in(k_i, KEY_BARO_ERRORS), init.baro_spec)
+        baro_key = jax.random.fold_in(k_i, KEY_BARO_NOISE)
+    return StepInputs(errors, noise_key, baro_errors, baro_key), ext0
 
 
 def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params: SimParams, config: SimConfig) -> SimState:
@@ -571,9 +624,17 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
     y0 = (init.aircraft, nav0, sup0 if config.supervisor else None)
     zeros3 = jnp.zeros(3, _F)
     solver_state = config.solver.init(_Field(config), _f(0.0), y0, (init.controls, params))
-    ext_solver_state = (
-        config.solver.init(_ext_field, _f(0.0), ext_nav0, (zeros3, zeros3)) if config.external_ins else None
-    )
+    loop0 = BaroLoopState(_f(0.0))
+    if not config.external_ins:
+        ext_solver_state = None
+    elif config.baro_aiding:
+        if inputs.baro_errors is None or params.baro_gains is None:
+            raise ValueError("SimConfig.baro_aiding=True needs SimInit.baro_spec and SimParams.baro_gains")
+        ext_solver_state = config.solver.init(
+            _ext_field_baro, _f(0.0), (ext_nav0, loop0), (zeros3, zeros3, ext_nav0.alt_m, params.baro_gains)
+        )
+    else:
+        ext_solver_state = config.solver.init(_ext_field, _f(0.0), ext_nav0, (zeros3, zeros3))
     health = Health(
         crashed=jnp.zeros((), bool),
         crash_time_s=_f(jnp.inf),
@@ -597,6 +658,7 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
         ext_solver_state=ext_solver_state,
         k=jnp.zeros((), jnp.int32),
         health=health,
+        baro_loop=loop0,
     )
 
 
@@ -662,7 +724,9 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
        incremental IMU's Δθ/T, Δv/T with exact coning/sculling compensation
        delivers), (f̃_k, ω̃_k) = imu_measure(f̄_b, ω̄_ib, errors, noise_key, k, T);
        external INS: x̂(t_k + T) = solver.step(ẋ̂ = strapdown(x̂; f̃_k, ω̃_k))
-       over the same interval, then C_bl ← orth(C_bl);
+       over the same interval, then C_bl ← orth(C_bl); with ``baro_aiding``
+       the third-order baro-inertial loop runs on the barometer sample
+       h̃_k = baro_measure(h(t_k)) (thesis §3.6) held over the step;
     4. health: crashed ⇔ h − h_terrain(l, L) < 0 (crash time interpolated
        linearly in the step), non-finite, supervisor warning (thesis §6.1),
        envelope exit, circling, route end; an inactive trajectory keeps its
@@ -713,12 +777,21 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
         f_meas, w_meas, noise_next = imu.imu_measure(
             f_b, w_ib, inputs.imu_errors, inputs.noise_key, state.k, T, state.imu_noise
         )
-        ext_args = (f_meas, w_meas)
-        estate = config.solver.reset(_ext_field, t0, state.ext_nav, ext_args, state.ext_solver_state)
-        ext1, estate = config.solver.step(_ext_field, t0, t0 + T, state.ext_nav, ext_args, estate)
+        if config.baro_aiding:
+            h_baro = baro.baro_measure(tn.alt_m, inputs.baro_errors, inputs.baro_key, state.k)
+            ext_args = (f_meas, w_meas, h_baro, params.baro_gains)
+            ey0 = (state.ext_nav, state.baro_loop)
+            estate = config.solver.reset(_ext_field_baro, t0, ey0, ext_args, state.ext_solver_state)
+            (ext1, loop1), estate = config.solver.step(_ext_field_baro, t0, t0 + T, ey0, ext_args, estate)
+        else:
+            ext_args = (f_meas, w_meas)
+            estate = config.solver.reset(_ext_field, t0, state.ext_nav, ext_args, state.ext_solver_state)
+            ext1, estate = config.solver.step(_ext_field, t0, t0 + T, state.ext_nav, ext_args, estate)
+            loop1 = state.baro_loop
         ext1 = renormalize(ext1)
     else:
         noise_next, ext1, estate = state.imu_noise, state.ext_nav, state.ext_solver_state
+        loop1 = state.baro_loop
 
     # 4. health
     h = state.health
@@ -756,6 +829,7 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
         ext_solver_state=estate,
         k=state.k + 1,
         health=h,
+        baro_loop=loop1,
     )
     finite = _all_finite((ac1, tn1, sup1, ext1))
     crashed = h.crashed | hit
@@ -904,6 +978,7 @@ def setup_from_scenario(scenario, **config_overrides) -> SimSetup:
         external_ins=bool(sub.external_ins),
         ground_detection=bool(sub.ground_detection),
         fly_on_estimated_nav=bool(sub.fly_on_estimated_nav),
+        baro_aiding=bool(getattr(sub, "baro_aiding", False)),
     )
     cfg.update(config_overrides)
     config = SimConfig(**cfg)
@@ -927,8 +1002,9 @@ def setup_from_scenario(scenario, **config_overrides) -> SimSetup:
         thresholds=SupervisorThresholds(),
         envelope=default_envelope(),
         open_loop=jnp.zeros((), bool),
+        baro_gains=baro_gains(BARO_TIME_CONSTANT_S, si.lat_rad, si.alt_m),
     )
-    init = SimInit(tr.state.f16, nav0, tr.controls, sc.imu_spec(), mean, std)
+    init = SimInit(tr.state.f16, nav0, tr.controls, sc.imu_spec(), mean, std, sc.baro_spec())
     return SimSetup(config, _strong(params), _strong(init))
 
 
