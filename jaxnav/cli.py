@@ -238,7 +238,7 @@ def _run_scenario(scenario_arg: str, max_time_s: float | None, decimate: int, ou
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m jaxnav", description="jaxnav command line")
+    parser = argparse.ArgumentParser(prog="jaxnav", description="jaxnav command line (also: python -m jaxnav)")
     sub = parser.add_subparsers(dest="command", required=True)
     p_demo = sub.add_parser("demo", help="end-to-end demonstration (prints results, writes plots)")
     p_demo.add_argument("--out", default="jaxnav_out", help="output folder for plots (default: jaxnav_out)")

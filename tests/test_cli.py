@@ -42,3 +42,14 @@ def test_run_flies_a_shipped_scenario_and_writes_named_results(tmp_path, capsys)
 def test_run_rejects_an_unknown_scenario_name():
     with pytest.raises(SystemExit, match="neither a scenario file nor a shipped example"):
         main(["run", "no_such_scenario"])
+
+
+def test_console_script_is_declared_and_points_at_the_cli_main():
+    import importlib
+    import pathlib
+    import tomllib
+
+    pyproject = tomllib.loads((pathlib.Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    target = pyproject["project"]["scripts"]["jaxnav"]
+    module, func = target.split(":")
+    assert getattr(importlib.import_module(module), func) is main

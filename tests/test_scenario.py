@@ -259,6 +259,13 @@ def test_cross_field_rules(base_dict):
     d["simulation"]["subsystems"]["fly_on_estimated_nav"] = True
     assert _error(d).paths == ("simulation.subsystems.fly_on_estimated_nav",)
     d = copy.deepcopy(base_dict)
+    d["simulation"]["subsystems"]["external_ins"] = False
+    d["simulation"]["subsystems"]["baro_aiding"] = True
+    err = _error(d)
+    assert err.paths == ("simulation.subsystems.baro_aiding",) and "external_ins" in str(err)
+    d["simulation"]["subsystems"]["baro_aiding"] = "yes"
+    assert "true or false" in str(_error(d))
+    d = copy.deepcopy(base_dict)
     d["simulation"]["subsystems"]["ground_detection"] = False
     assert _error(d).paths == ("simulation.outputs.nav",)
     d["simulation"]["outputs"]["nav"] = ["lat", "lon", "alt"]

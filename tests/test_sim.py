@@ -174,26 +174,40 @@ def test_open_loop_descent_into_flat_terrain_crashes_at_hand_computed_time(setup
     assert not bool(np.any(np.asarray(res.log.gcas_active)))
 
 
-def test_vmap_over_draws_equals_single_runs(setup):
-    # random IMU errors (the tactical preset: non-zero stds and noise)
+VMAP_DRAWS = 256
+VMAP_T_S = 10.0
+
+
+def test_vmap_over_256_draws_is_one_jitted_call_and_draw_i_equals_a_single_run(setup):
+    # random IMU errors (the tactical preset: non-zero stds and noise) and random initial INS errors
     spec = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), imu.PRESETS["tactical"])
-    setup = setup._replace(init=setup.init._replace(imu_spec=spec))
+    init = setup.init._replace(
+        imu_spec=spec, ins_error_std=jnp.asarray([5.0, 5.0, 2.0, 0.1, 0.1, 0.05, 1e-4, 1e-4, 5e-4], jnp.float64)
+    )
+    setup = setup._replace(init=init)
     key = jax.random.key(7)
-    n = int(round(MAX_T_S / (DECIMATE * T_S)))
+    n = int(round(VMAP_T_S / (DECIMATE * T_S)))
 
-    def one(i):
-        return sim.simulate_jit(setup.config, setup.params, setup.init, key, i, n_log=n, decimate=DECIMATE)
+    @jax.jit
+    def batch_fn(params, init, key, idx):
+        return jax.vmap(lambda i: sim.simulate(setup.config, params, init, key, i, n_log=n, decimate=DECIMATE))(idx)
 
-    batch = jax.vmap(one)(jnp.arange(4, dtype=jnp.int32))
-    for i in range(4):
-        single = sim.run(setup, max_time_s=MAX_T_S, decimate=DECIMATE, key=key, draw_index=i)
-        for name in ("ins_pos_err_ned_m", "ins_vel_err_ned_mps", "alt_m", "lat_rad", "airspeed_mps"):
+    idx = jnp.arange(VMAP_DRAWS, dtype=jnp.int32)
+    lowered = batch_fn.lower(setup.params, setup.init, key, idx)
+    assert lowered.as_text().count("func.func public @main") == 1  # one program for all 256 draws
+    batch = lowered.compile()(setup.params, setup.init, key, idx)
+    assert batch.log.alt_m.shape == (VMAP_DRAWS, n)
+    assert not np.any(np.asarray(batch.health.nonfinite)) and not np.any(np.asarray(batch.health.crashed))
+    for i in (0, 1, 137, VMAP_DRAWS - 1):
+        single = sim.run(setup, max_time_s=VMAP_T_S, decimate=DECIMATE, key=key, draw_index=i)
+        for name in ("ins_pos_err_ned_m", "ins_vel_err_ned_mps", "ins_psi_rad", "alt_m", "lat_rad", "airspeed_mps"):
             a = np.asarray(getattr(batch.log, name)[i])
             b = np.asarray(getattr(single.log, name))
-            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * max(1.0, np.max(np.abs(b))))
-    # the draws differ (the IMU errors are random)
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * max(1.0, np.max(np.abs(b))), err_msg=f"{name} draw {i}")
+    # the draws differ (random IMU and initial errors), the aircraft flies the same
     e = np.asarray(batch.log.ins_pos_err_ned_m[:, -1])
-    assert np.min(np.abs(e[0] - e[1:])) > 0.0
+    assert np.min(np.linalg.norm(e[0] - e[1:], axis=-1)) > 0.0
+    np.testing.assert_allclose(np.asarray(batch.log.alt_m[:, -1]), float(batch.log.alt_m[0, -1]), rtol=0, atol=1e-9)
 
 
 def test_new_params_of_same_structure_do_not_recompile(setup, nominal):
@@ -216,5 +230,10 @@ def test_bad_static_inputs_raise_value_errors(setup):
         sim.SimConfig(true_ins=False)
     with pytest.raises(ValueError, match="fly_on_estimated_nav"):
         sim.SimConfig(external_ins=False, fly_on_estimated_nav=True)
+    with pytest.raises(ValueError, match="baro_aiding"):
+        sim.SimConfig(external_ins=False, baro_aiding=True)
+    with pytest.raises(ValueError, match="baro_spec"):  # baro aiding without a barometer specification
+        cfg = dataclasses.replace(setup.config, baro_aiding=True)
+        sim.run(setup._replace(config=cfg, init=setup.init._replace(baro_spec=None)), max_time_s=0.1)
     with pytest.raises(ValueError, match="scenario_or_parts"):
         sim.run("simple_ins", max_time_s=1.0)
