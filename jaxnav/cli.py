@@ -237,6 +237,60 @@ def _run_scenario(scenario_arg: str, max_time_s: float | None, decimate: int, ou
     return 1 if bool(h.crashed) or bool(h.nonfinite) else 0
 
 
+def _load_scenario_arg(command: str, scenario_arg: str):
+    from jaxnav import scenario as scenario_mod
+
+    if os.path.exists(scenario_arg):
+        return scenario_mod.load_scenario(scenario_arg)
+    if scenario_arg in scenario_mod.list_scenarios():
+        return scenario_mod.load_example(scenario_arg)
+    raise SystemExit(f"{command}: {scenario_arg!r} is neither a scenario file nor a shipped example "
+                     f"(shipped: {', '.join(scenario_mod.list_scenarios())})")
+
+
+def _montecarlo(args) -> int:
+    """``jaxnav montecarlo``: a Monte Carlo study (thesis App. B §4.2 batchsim) with RMS plots."""
+    import jax
+
+    # as many virtual CPU devices as cores (only possible before JAX starts its backends)
+    n_dev = args.devices or os.cpu_count() or 1
+    try:
+        from jax._src import xla_bridge  # no public query for "backends started" exists
+
+        if not xla_bridge.backends_are_initialized():
+            jax.config.update("jax_num_cpu_devices", n_dev)
+    except Exception:  # noqa: BLE001 — an already started backend keeps its devices
+        pass
+    from jaxnav import montecarlo
+
+    if not args.no_cache:
+        montecarlo.enable_compilation_cache(args.cache_dir)
+    sc = _load_scenario_arg("montecarlo", args.scenario)
+    out = args.out or os.path.join("jaxnav_out", f"{sc.name}_mc")
+    devices = jax.local_devices()[: args.devices] if args.devices else None
+    t0 = time.perf_counter()
+    try:
+        res = montecarlo.run_study(
+            sc, args.n, out, max_time_s=args.max_time, decimate=args.decimate, chunk_size=args.chunk, lanes=args.lanes,
+            devices=devices, seed=args.seed, process_index=args.process_index, process_count=args.process_count,
+            progress=True if args.progress else (False if args.quiet else None),
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the completed chunks are in {out}; run the same command again to resume",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    if res is None:
+        print(f"process {args.process_index} of {args.process_count}: its chunks are done; the result is written "
+              f"by the process that completes the last chunk ({out})")  # fmt: skip
+        return 0
+    print(res.summary())
+    fig_path = os.path.join(out, "rms.png")
+    montecarlo.plot_rms(res, fig_path)
+    print(f"{res.n_draws} draws in {time.perf_counter() - t0:.1f} s; wrote {os.path.join(out, 'result.npz')}, "
+          f"{os.path.join(out, 'summary.txt')} and {fig_path}")  # fmt: skip
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="jaxnav", description="jaxnav command line (also: python -m jaxnav)")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -252,7 +306,37 @@ def main(argv: list[str] | None = None) -> int:
     p_run.add_argument("--decimate", type=int, default=10, help="major steps per logged row (default 10)")
     p_run.add_argument("--draw", type=int, default=0, help="sensor-error draw index (default 0)")
     p_run.add_argument("--out", default=None, help="results .npz (default jaxnav_out/<name>.npz)")
+    p_mc = sub.add_parser("montecarlo", help="Monte Carlo study of a scenario: RMS errors over N sensor-error draws")
+    p_mc.add_argument("scenario", help="path to a scenario .toml, or a shipped example (e.g. simple_ins)")
+    p_mc.add_argument("-n", type=int, default=None, help="number of draws (default: the scenario's montecarlo.draws)")
+    p_mc.add_argument("--out", default=None, help="study folder (default jaxnav_out/<name>_mc); rerun to resume")
+    p_mc.add_argument("--max-time", type=float, default=None, help="flight time in s (default: scenario, or 600)")
+    p_mc.add_argument("--decimate", type=int, default=100, help="major steps per logged time (default 100)")
+    p_mc.add_argument("--chunk", type=int, default=None, help="draws per vmapped call (default from memory)")
+    p_mc.add_argument("--lanes", type=int, default=64, help="draws per compiled call (default 64); results are "
+                      "bit-identical for the same value")
+    p_mc.add_argument("--devices", type=int, default=0, help="CPU devices to shard over (default: one per core)")
+    p_mc.add_argument("--seed", type=int, default=None, help="master seed (default: the scenario's)")
+    p_mc.add_argument("--process-index", type=int, default=0, help="this process' index (several processes)")
+    p_mc.add_argument("--process-count", type=int, default=1, help="number of processes sharing the study folder")
+    p_mc.add_argument("--progress", action="store_true", help="progress lines even when not on a terminal")
+    p_mc.add_argument("--quiet", action="store_true", help="no progress line")
+    p_mc.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
+    p_mc.add_argument("--cache-dir", default=None, help="compilation cache folder (default ~/.cache/jaxnav/xla)")
     args = parser.parse_args(argv)
+    if args.command == "montecarlo":
+        for name in ("decimate", "process_count", "lanes"):
+            if getattr(args, name) < 1:
+                parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+        if args.n is not None and args.n < 1:
+            parser.error(f"-n must be >= 1, got {args.n}")
+        if args.chunk is not None and args.chunk < 1:
+            parser.error(f"--chunk must be >= 1, got {args.chunk}")
+        if not 0 <= args.process_index < args.process_count:
+            parser.error(f"--process-index must be in [0, {args.process_count}), got {args.process_index}")
+        if args.n is None:
+            args.n = int(_load_scenario_arg("montecarlo", args.scenario).montecarlo.draws)
+        return _montecarlo(args)
     if args.command == "run":
         if args.decimate < 1:
             parser.error(f"--decimate must be >= 1, got {args.decimate}")

@@ -1,0 +1,231 @@
+"""Monte Carlo studies (jaxnav.montecarlo): determinism, resume, failed draws, statistics.
+
+A short flight (the start of the shipped simple_ins route, tactical-grade IMU
+errors and random initial INS errors, 3 s logged every 0.1 s) keeps every
+study small; what is checked does not depend on the length.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from jaxnav import montecarlo as mc
+from jaxnav import scenario as S
+from jaxnav import sim
+
+N_DRAWS = 12
+T_S = 3.0
+DECIMATE = 10
+LANES = 4  # draws per compiled call in these small studies
+
+
+def _random_errors_scenario():
+    d = S.scenario_to_dict(S.load_example("simple_ins"))
+    d["name"] = "mc_short"
+    d["sensors"]["imu"] = {"preset": "tactical"}
+    d["initial_ins_errors"] = {
+        "position_m": {"mean": [0.0, 0.0, 0.0], "std": [5.0, 5.0, 2.0]},
+        "velocity_mps": {"mean": [0.0, 0.0, 0.0], "std": [0.1, 0.1, 0.05]},
+        "attitude_deg": {"mean": [0.0, 0.0, 0.0], "std": [0.01, 0.01, 0.05]},
+    }
+    d["montecarlo"]["seed"] = 11
+    return S.scenario_from_dict(d)
+
+
+SCENARIO = _random_errors_scenario()
+
+
+def _study(tmp_path, name, **kw):
+    kw.setdefault("max_time_s", T_S)
+    kw.setdefault("decimate", DECIMATE)
+    kw.setdefault("progress", False)
+    kw.setdefault("lanes", LANES)
+    return mc.run_study(SCENARIO, kw.pop("n_draws", N_DRAWS), str(tmp_path / name), **kw)
+
+
+def _assert_identical(a: mc.StudyResult, b: mc.StudyResult):
+    assert a.variables == b.variables
+    np.testing.assert_array_equal(a.time_s, b.time_s)
+    np.testing.assert_array_equal(a.used, b.used)
+    for stat in ("rms", "mean", "std", "max_abs", "pct", "final"):
+        for k in a.variables:
+            x, y = getattr(a, stat)[k], getattr(b, stat)[k]
+            assert np.array_equal(x, y, equal_nan=True), (stat, k, np.max(np.abs(x - y)))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """1 device, chunks of 4 draws."""
+    return mc.run_study(SCENARIO, N_DRAWS, str(tmp_path_factory.mktemp("mc") / "ref"), max_time_s=T_S,
+                        decimate=DECIMATE, chunk_size=4, lanes=LANES, devices=jax.devices()[:1], progress=False)  # fmt: skip
+
+
+def test_statistics_equal_numpy_over_single_runs(reference):
+    """RMS, mean, std, max and percentiles equal NumPy over N independent single-trajectory runs."""
+    setup = sim.setup_from_scenario(SCENARIO)
+    key = jax.random.key(11)
+    runs = [sim.run(setup, max_time_s=T_S, decimate=DECIMATE, key=key, draw_index=i) for i in range(N_DRAWS)]
+    pos = np.stack([np.asarray(r.log.ins_pos_err_ned_m) for r in runs])
+    psi = np.stack([np.asarray(r.log.ins_psi_rad) for r in runs])
+    assert reference.n_used == N_DRAWS and not reference.failed
+    np.testing.assert_allclose(reference.time_s, np.asarray(runs[0].log.time_s))
+    for name, x in (("ins_pos_err_ned_m", pos), ("ins_psi_rad", psi)):
+        scale = np.max(np.abs(x))
+        np.testing.assert_allclose(reference.final[name], x[:, -1], rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(reference.mean[name], x.mean(axis=0), rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(reference.std[name], x.std(axis=0, ddof=1), rtol=1e-7, atol=1e-12 * scale)
+        np.testing.assert_allclose(reference.rms[name], np.sqrt((x**2).mean(axis=0)), rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(reference.max_abs[name], np.abs(x).max(axis=0), rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(reference.pct[name], np.percentile(x, [5.0, 50.0, 95.0], axis=0), rtol=1e-9,
+                                   atol=1e-12 * scale)  # fmt: skip
+    h = np.hypot(pos[..., 0], pos[..., 1])
+    np.testing.assert_allclose(reference.rms[mc.HORIZONTAL], np.sqrt((h**2).mean(axis=0)), rtol=1e-9)
+    # the draws really are random: position errors differ from draw to draw
+    assert np.std(reference.final["ins_pos_err_ned_m"][:, 0]) > 0.5
+
+
+def test_bit_identical_whatever_the_device_count_and_chunk_size(tmp_path, reference):
+    two = _study(tmp_path, "two_devices", chunk_size=8, devices=jax.devices()[:2])
+    _assert_identical(reference, two)
+    # resume with the stored result file
+    _assert_identical(reference, mc.load_result(str(tmp_path / "two_devices")))
+
+
+def _cli(args, env_extra=None, **popen):
+    env = dict(os.environ, **(env_extra or {}))
+    return subprocess.Popen([sys.executable, "-m", "jaxnav", "montecarlo", *args], env=env, **popen)
+
+
+def _write_scenario(tmp_path):
+    path = tmp_path / "mc_short.toml"
+    S.save_scenario(SCENARIO, str(path))
+    return str(path)
+
+
+def test_four_devices_and_two_processes_give_the_same_bits(tmp_path, reference):
+    scen = _write_scenario(tmp_path)
+    common = [scen, "-n", str(N_DRAWS), "--max-time", str(T_S), "--decimate", str(DECIMATE), "--quiet", "--lanes", "4",
+              "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
+    # 4 virtual CPU devices, chunks of 16
+    p4 = _cli(common + ["--out", str(tmp_path / "four"), "--devices", "4", "--chunk", "16"],
+              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    # two processes sharing one study folder, 1 device each, chunks of 4
+    procs = [_cli(common + ["--out", str(tmp_path / "shared"), "--devices", "1", "--chunk", "4",
+                            "--process-index", str(i), "--process-count", "2"],
+                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]  # fmt: skip
+    for p in [p4] + procs:
+        out, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err[-3000:]
+    _assert_identical(reference, mc.load_result(str(tmp_path / "four")))
+    # the last process to finish wrote the result; the other reported its share done
+    _assert_identical(reference, mc.load_result(str(tmp_path / "shared")))
+    with open(tmp_path / "shared" / "manifest.json") as fh:
+        assert json.load(fh)["chunk_size"] == 4
+
+
+def test_interrupted_study_resumes_to_the_same_statistics(tmp_path, reference):
+    """SIGINT, then kill -9, then a restart with the same command: equal to the uninterrupted study."""
+    scen = _write_scenario(tmp_path)
+    out_dir = tmp_path / "resumed"
+    cmd = [scen, "-n", str(N_DRAWS), "--max-time", str(T_S), "--decimate", str(DECIMATE), "--chunk", "4", "--lanes", "4",
+           "--devices", "1", "--out", str(out_dir), "--progress", "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
+    chunks = out_dir / "chunks"
+
+    def wait_for_chunks(p, n, timeout=300):
+        t0 = time.time()
+        while time.time() - t0 < timeout:
+            if chunks.exists() and len([f for f in os.listdir(chunks) if f.startswith("chunk_")]) >= n:
+                return
+            if p.poll() is not None:
+                return
+            time.sleep(0.05)
+        raise AssertionError("no chunk written in time")
+
+    # 1. Ctrl-C after the first chunk: a clean exit (130) that says how to resume
+    p = _cli(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_chunks(p, 1)
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    done = sorted(f for f in os.listdir(chunks) if f.startswith("chunk_"))
+    if len(done) < 3:  # interrupted before the end
+        assert p.returncode == 130 and "resume" in err, (p.returncode, err[-2000:])
+    # 2. kill -9 while it continues
+    p = _cli(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for_chunks(p, len(done) + 1)
+    if p.poll() is None:
+        p.kill()
+    p.wait(timeout=60)
+    # a killed writer can leave a temporary file behind, never a partial chunk: every chunk file loads
+    for f in os.listdir(chunks):
+        if f.startswith("chunk_"):
+            np.load(chunks / f)["draw"]
+    # 3. finish in this process (same arguments) and compare with the uninterrupted study
+    res = mc.run_study(SCENARIO, N_DRAWS, str(out_dir), max_time_s=T_S, decimate=DECIMATE, chunk_size=4, lanes=LANES,
+                       devices=jax.devices()[:1], progress=False)  # fmt: skip
+    _assert_identical(reference, res)
+
+
+def test_max_chunks_and_a_mismatched_folder(tmp_path, reference):
+    out = tmp_path / "budget"
+    r1 = mc.run_study(SCENARIO, N_DRAWS, str(out), max_time_s=T_S, decimate=DECIMATE, chunk_size=4, lanes=LANES,
+                      devices=jax.devices()[:1], progress=False, max_chunks=2)  # fmt: skip
+    assert r1 is None and len(os.listdir(out / "chunks")) == 2
+    with pytest.raises(ValueError, match="other arguments.*n_draws"):
+        mc.run_study(SCENARIO, N_DRAWS + 1, str(out), max_time_s=T_S, decimate=DECIMATE, chunk_size=4, lanes=LANES,
+                     devices=jax.devices()[:1], progress=False)  # fmt: skip
+    r2 = mc.run_study(SCENARIO, N_DRAWS, str(out), max_time_s=T_S, decimate=DECIMATE, lanes=LANES,
+                      devices=jax.devices()[:1], progress=False)  # chunk size taken from the folder  # fmt: skip
+    _assert_identical(reference, r2)
+
+
+def test_failed_draws_are_counted_listed_and_kept_out_of_the_statistics(tmp_path):
+    """Flying on the estimate with large initial altitude errors: the draws that think they are too high crash."""
+    d = S.scenario_to_dict(SCENARIO)
+    d["name"] = "mc_crash"
+    d["terrain"] = {"name": "flat", "flat_height_m": 0.0, "flat_bounds_deg": [35.0, 38.0, -86.0, -83.0]}
+    d["initial"]["alt_m"] = 60.0
+    d["route"] = [dict(name="near", lat_deg=36.2321, lon_deg=-84.3462, alt_m=60.0, airspeed_mps=200.0),
+                  dict(name="far", lat_deg=36.5, lon_deg=-84.3462, alt_m=60.0, airspeed_mps=200.0)]  # fmt: skip
+    # initial altitude errors of 150 m (1σ): a draw whose estimate is more than 60 m too high descends into the ground
+    d["initial_ins_errors"]["position_m"] = {"mean": [0.0, 0.0, 0.0], "std": [0.0, 0.0, 150.0]}
+    d["simulation"]["subsystems"]["fly_on_estimated_nav"] = True
+    d["simulation"]["subsystems"]["gcas"] = False
+    d["gcas"]["enabled"] = False
+    sc = S.scenario_from_dict(d)
+    n = 8
+    res = mc.run_study(sc, n, str(tmp_path / "crash"), max_time_s=25.0, decimate=DECIMATE, chunk_size=8, lanes=8,
+                       progress=False)  # fmt: skip
+    crashed = res.flags["crashed"]
+    assert 0 < crashed.sum() < n  # some, not all (2 of 8 with this seed)
+    # exactly the draws that started with the estimate more than 60 m too high (δp_D < −60 m)
+    too_high = res.final["ins_pos_err_ned_m"][:, 2] < -60.0
+    np.testing.assert_array_equal(crashed, too_high)
+    assert res.n_used == n - int((crashed | res.flags["nonfinite"] | res.flags["supervisor_warning"]).sum())
+    assert sorted(f["draw"] for f in res.failed) == sorted(np.flatnonzero(~res.used).tolist())
+    assert all(f["seed"] == [sc.montecarlo.seed, f["draw"]] and "crashed" in f["reasons"] for f in res.failed)
+    # the statistics are those of the used draws only
+    x = res.final["ins_pos_err_ned_m"][res.used]
+    np.testing.assert_allclose(res.rms["ins_pos_err_ned_m"][-1], np.sqrt((x**2).mean(axis=0)), rtol=1e-9)
+    text = res.summary()
+    assert "excluded from the statistics" in text and f"crashed: {int(crashed.sum())}" in text
+
+
+def test_bad_arguments_raise_value_errors(tmp_path):
+    with pytest.raises(ValueError, match="n_draws"):
+        mc.run_study(SCENARIO, 0, str(tmp_path / "x"))
+    with pytest.raises(ValueError, match="unknown variables"):
+        mc.run_study(SCENARIO, 2, str(tmp_path / "x"), variables=("position",))
+    with pytest.raises(ValueError, match="multiple of lanes"):
+        mc.run_study(SCENARIO, 4, str(tmp_path / "x"), chunk_size=6, lanes=4, max_time_s=1.0)
+    with pytest.raises(ValueError, match="process_index"):
+        mc.run_study(SCENARIO, 4, str(tmp_path / "x"), process_index=2, process_count=2)
+    with pytest.raises(ValueError, match="scenario"):
+        mc.run_study("simple_ins", 4, str(tmp_path / "x"))
