@@ -1,0 +1,145 @@
+"""Benchmark: closed-loop Monte Carlo throughput, trajectory-steps per second, vs batch size and device count.
+
+What is timed is the kernel of ``jaxnav.montecarlo.run_study``: one compiled
+single-device program of ``lanes`` draws of the shipped ``simple_ins``
+closed loop (F-16 + guidance + autopilots + true INS + supervisor + IMU
+errors + external INS, RK4 at 100 Hz, float64), dispatched to every device
+at once (batch b to device b mod D), ``steps`` major steps per call.
+trajectory-steps/s = lanes × D × steps / wall time of one round (median of
+``--repeats`` rounds after a warm-up round).
+
+Each device count runs in its own subprocess (``jax_num_cpu_devices`` must
+be set before JAX starts). Also reported, per process:
+
+* ``compile_s`` cold (no persistent cache) and, in a second subprocess on
+  the same cache folder, from JAX's persistent compilation cache;
+* FLOPs per trajectory-step from XLA's cost analysis of the compiled
+  program (which counts a loop body once: the scan body is one major step
+  of the batch, so FLOPs per step = reported FLOPs / lanes), times the
+  trajectory-step rate, divided by a float64 matrix-multiply rate (1024 × 1024, measured
+  in the same process on all its devices at once) — the fraction of the
+  machine's float64 peak that the closed loop reaches;
+* peak resident memory (``ru_maxrss``) of the process.
+
+Run:  python benchmarks/montecarlo.py [--lanes 1,4,16,64,256,1024] [--steps 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def _child(opts) -> None:
+    import jax
+
+    jax.config.update("jax_num_cpu_devices", opts.devices)
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxnav  # noqa: F401
+    from jaxnav import montecarlo, scenario, sim
+
+    if opts.cache:
+        montecarlo.enable_compilation_cache(opts.cache)
+    devices = jax.local_devices()[: opts.devices]
+    sc = scenario.load_example("simple_ins")
+    setup = sim.setup_from_scenario(sc)
+    # float64 matmul rate on all devices at once
+    n = 1024
+    mats = [jax.device_put(jnp.ones((n, n), jnp.float64) * (1.0 + 1e-3 * i), d) for i, d in enumerate(devices)]
+    mm = jax.jit(lambda a: a @ a)
+    jax.block_until_ready([mm(a) for a in mats])
+    ts = []
+    for _ in range(5):
+        t = time.perf_counter()
+        jax.block_until_ready([mm(a) for a in mats])
+        ts.append(time.perf_counter() - t)
+    matmul_flops = len(devices) * 2.0 * n**3 / statistics.median(ts)
+    print(json.dumps(dict(kind="matmul_f64", devices=len(devices), n=n, flops_per_s=matmul_flops)), flush=True)
+
+    for lanes in [int(x) for x in opts.lanes.split(",")]:
+        t = time.perf_counter()
+        runner = montecarlo._ChunkRunner(setup, opts.steps, 1, montecarlo.DEFAULT_VARIABLES, devices, lanes, 0)
+        compile_s = time.perf_counter() - t
+        cost = runner.compiled[0].cost_analysis()
+        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        flops = float(cost.get("flops", float("nan"))) if cost else float("nan")
+        idx = np.arange(lanes * len(devices), dtype=np.int32)
+        runner(idx)  # warm-up
+        ts = []
+        for _ in range(opts.repeats):
+            t = time.perf_counter()
+            out, flags, _ = runner(idx)
+            ts.append(time.perf_counter() - t)
+        run_s = statistics.median(ts)
+        steps = lanes * len(devices) * opts.steps
+        # XLA's cost analysis counts a while-loop body once: the scan body is one major step of the batch
+        fps = flops / lanes
+        print(json.dumps(dict(
+            kind="closed_loop_mc", devices=len(devices), lanes=lanes, batch=lanes * len(devices), steps=opts.steps,
+            compile_s=compile_s, cache=bool(opts.cache), run_s=run_s, run_s_all=ts,
+            trajectory_steps_per_s=steps / run_s, flops_per_traj_step=fps,
+            fraction_of_f64_matmul_peak=(fps * steps / run_s) / matmul_flops,
+            finite=bool(np.all(np.isfinite(out["ins_pos_err_ned_m"]))), crashed=int(flags["crashed"].sum()),
+            maxrss_MiB=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            loadavg=list(os.getloadavg()), jax=jax.__version__,
+        )), flush=True)  # fmt: skip
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lanes", default="1,4,16,64,256,1024")
+    ap.add_argument("--steps", type=int, default=200, help="major steps (0.01 s) per call")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--device-counts", default="1,2")
+    ap.add_argument("--devices", type=int, default=0, help="internal: child process with this many devices")
+    ap.add_argument("--cache", default="", help="internal: persistent compilation cache folder")
+    opts = ap.parse_args(argv)
+    if opts.devices:
+        _child(opts)
+        return 0
+    print(json.dumps(dict(kind="machine", nproc=os.cpu_count(), python=platform.python_version(),
+                          loadavg=list(os.getloadavg()))), flush=True)  # fmt: skip
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        for d in [int(x) for x in opts.device_counts.split(",")]:
+            cmd = [sys.executable, __file__, "--devices", str(d), "--lanes", opts.lanes, "--steps", str(opts.steps),
+                   "--repeats", str(opts.repeats)]  # fmt: skip
+            out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if out.returncode:
+                print(json.dumps(dict(kind="error", devices=d, stderr=out.stderr[-2000:])), flush=True)
+                continue
+            for line in out.stdout.splitlines():
+                print(line, flush=True)
+                rows.append(json.loads(line))
+        # compile time: cold into an empty persistent cache, then from it (1 device, 64 lanes)
+        for when in ("cold_into_cache", "from_cache"):
+            cmd = [sys.executable, __file__, "--devices", "1", "--lanes", "64", "--steps", str(opts.steps),
+                   "--repeats", "1", "--cache", cache]  # fmt: skip
+            out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            for line in out.stdout.splitlines():
+                r = json.loads(line)
+                if r["kind"] == "closed_loop_mc":
+                    print(json.dumps(dict(kind="compile_cache", when=when, compile_s=r["compile_s"])), flush=True)
+    mc_rows = [r for r in rows if r["kind"] == "closed_loop_mc"]
+    if mc_rows:
+        best = max(mc_rows, key=lambda r: r["trajectory_steps_per_s"])
+        print(json.dumps(dict(kind="summary", best_trajectory_steps_per_s=best["trajectory_steps_per_s"],
+                              best_devices=best["devices"], best_lanes=best["lanes"], target=1.0e6,
+                              target_met=best["trajectory_steps_per_s"] >= 1.0e6,
+                              study_10000x600s_minutes=10000 * 60000 / best["trajectory_steps_per_s"] / 60.0)),
+              flush=True)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
