@@ -31,6 +31,7 @@ Run:  python benchmarks/closed_loop.py [--solvers rk4,rk45,abm4,abmvar] [--time 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -53,7 +54,8 @@ def _child(solver: str, t_sim: float) -> dict:
     t_import = time.perf_counter() - t_start
 
     t = time.perf_counter()
-    setup = sim.setup_from_scenario(sc, solver=_solver_object(solver))
+    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, solver=solver))
+    setup = sim.setup_from_scenario(sc)  # the scenario's tolerances for the adaptive solvers
     t_setup = time.perf_counter() - t
 
     decimate = 10
@@ -110,14 +112,6 @@ def _child(solver: str, t_sim: float) -> dict:
         python=platform.python_version(),
         loadavg=list(os.getloadavg()),
     )
-
-
-def _solver_object(name: str):
-    from jaxnav.integrate import ABM4, RK4, RK45, ABMVar
-
-    # the shipped scenario's tolerances (scenario defaults) for the adaptive solvers
-    return {"rk4": RK4(), "abm4": ABM4(), "rk45": RK45(rtol=5e-3, atol=2e-6, max_steps=1024),
-            "abmvar": ABMVar(rtol=5e-3, atol=2e-6, max_steps=1024)}[name]  # fmt: skip
 
 
 def main(argv=None) -> int:

@@ -29,6 +29,7 @@ Run:  python benchmarks/numerical_validation.py [--solvers rk4,rk45,abm4,abmvar]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -46,7 +47,8 @@ def run_flight(name: str, solver_name: str, t_sim: float, decimate: int = 100) -
     from jaxnav import scenario, sim
 
     sc = scenario.load_example(name)
-    setup = sim.setup_from_scenario(sc, solver=solver_object(solver_name))
+    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, solver=solver_name))
+    setup = sim.setup_from_scenario(sc)  # the scenario's tolerances for the adaptive solvers
     t0 = time.perf_counter()
     res = jax.block_until_ready(sim.run(setup, max_time_s=t_sim, decimate=decimate))
     wall = time.perf_counter() - t0
@@ -73,13 +75,6 @@ def run_flight(name: str, solver_name: str, t_sim: float, decimate: int = 100) -
         wall_s_incl_compile=wall,
         loadavg=list(os.getloadavg()),
     )
-
-
-def solver_object(name: str):
-    from jaxnav.integrate import ABM4, RK4, RK45, ABMVar
-
-    return {"rk4": RK4(), "abm4": ABM4(), "rk45": RK45(rtol=5e-3, atol=2e-6, max_steps=1024),
-            "abmvar": ABMVar(rtol=5e-3, atol=2e-6, max_steps=1024)}[name]  # fmt: skip
 
 
 def main(argv=None) -> int:
