@@ -63,6 +63,7 @@ __all__ = [
     "StudyResult",
     "enable_compilation_cache",
     "run_study",
+    "linear_prediction",
     "load_result",
     "plot_rms",
 ]
@@ -234,6 +235,31 @@ def _default_chunk(n_draws: int, n_log: int, quantum: int, memory_bytes: float) 
 # ---------------------------------------------------------------------------
 
 
+_PROGRAMS: dict = {}  # (config, n_log, decimate, variables, lanes, argument signature, device) → compiled program
+
+
+def _compiled_program(key, device, args):
+    """The compiled ``lanes``-draw program for one device (cached in the process: a repeated study reuses it)."""
+    full = key + (device,)
+    if full not in _PROGRAMS:
+        from jaxnav import sim
+
+        config, n_log, decimate, variables, lanes, _ = key
+
+        def one(params, init, rng, i):
+            res = sim.simulate(config, params, init, rng, i, n_log=n_log, decimate=decimate)
+            out = {name: getattr(res.log, name) for name in variables}
+            h = res.health
+            flags = dict(crashed=h.crashed, nonfinite=h.nonfinite, supervisor_warning=h.supervisor.warning,
+                         envelope_exit=h.envelope_exit, circling=h.circling, finished=h.finished)  # fmt: skip
+            return out, flags, res.log.time_s
+
+        fn = jax.jit(jax.vmap(one, in_axes=(None, None, None, 0)))
+        idx = jax.device_put(np.zeros(lanes, np.int32), device)
+        _PROGRAMS[full] = fn.lower(*args, idx).compile()
+    return _PROGRAMS[full]
+
+
 class _ChunkRunner:
     """One compiled program of ``lanes`` draws per device; a chunk is cut into such batches, dealt to the devices.
 
@@ -250,26 +276,15 @@ class _ChunkRunner:
     def __init__(self, setup, n_log, decimate, variables, devices, lanes, seed):
         from concurrent.futures import ThreadPoolExecutor
 
-        from jaxnav import sim
-
-        config = setup.config
-
-        def one(params, init, key, i):
-            res = sim.simulate(config, params, init, key, i, n_log=n_log, decimate=decimate)
-            out = {name: getattr(res.log, name) for name in variables}
-            h = res.health
-            flags = dict(crashed=h.crashed, nonfinite=h.nonfinite, supervisor_warning=h.supervisor.warning,
-                         envelope_exit=h.envelope_exit, circling=h.circling, finished=h.finished)  # fmt: skip
-            return out, flags, res.log.time_s
-
-        fn = jax.jit(jax.vmap(one, in_axes=(None, None, None, 0)))
         self.devices = devices
         self.lanes = lanes
         self.args = [jax.device_put((setup.params, setup.init, jax.random.key(seed)), d) for d in devices]
+        leaves = jax.tree_util.tree_leaves(self.args[0])
+        signature = (jax.tree_util.tree_structure(self.args[0]), tuple((x.shape, str(x.dtype)) for x in leaves))
+        key = (setup.config, n_log, decimate, tuple(variables), lanes, signature)
 
         def compile_for(j):
-            idx = jax.device_put(np.zeros(lanes, np.int32), devices[j])
-            return fn.lower(*self.args[j], idx).compile()
+            return _compiled_program(key, devices[j], self.args[j])
 
         if len(devices) == 1:
             self.compiled = [compile_for(0)]
@@ -577,3 +592,66 @@ def plot_rms(result: StudyResult, path: str | None = None):
     if path is not None:
         fig.savefig(path, dpi=120)
     return fig
+
+
+def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, stride: int = 10):
+    """The external INS' error statistics predicted by the linear error model along the flown truth.
+
+    The scenario's aircraft is flown once (draw 0; the truth does not depend
+    on the sensor errors when the loop flies on the true navigation states)
+    and logged at every major step; the held ideal IMU samples the external
+    INS receives are rebuilt from consecutive true states
+    (:func:`jaxnav.sim._ideal_held_sample`, the same function the loop uses);
+    then :func:`jaxnav.nav.ins_montecarlo.linear_error_statistics` propagates
+    the mean and covariance of the augmented 33-state error model (thesis
+    §3.5 sensor errors, :mod:`jaxnav.nav.error_model`) with the scenario's
+    :meth:`jaxnav.scenario.Scenario.ins_draw_spec`. ``rms`` of the result is
+    sqrt(m² + P_ii), what the RMS of a Monte Carlo study converges to.
+
+    Args:
+        scenario: a :class:`jaxnav.scenario.Scenario` with the external INS on,
+            flying on the truth, without baro aiding (the linear model is the
+            pure-inertial one) and with zero-mean initial INS errors.
+        max_time_s: flight time [s].
+        decimate: major steps per output time.
+        stride: major steps per covariance propagation interval (divides ``decimate``).
+
+    Returns:
+        :class:`jaxnav.nav.ins_montecarlo.LinearErrorStatistics` at t = j · decimate · T.
+    """
+    from jaxnav import rotations, sim
+    from jaxnav.nav import ins_montecarlo
+    from jaxnav.nav.strapdown import NavState
+    from jaxnav.nav.trajectory import Trajectory
+
+    setup = sim.setup_from_scenario(scenario)
+    cfg = setup.config
+    if not cfg.external_ins or cfg.fly_on_estimated_nav or cfg.baro_aiding:
+        raise ValueError(
+            "linear_prediction: needs simulation.subsystems.external_ins = true, fly_on_estimated_nav = false and "
+            f"baro_aiding = false; got external_ins={cfg.external_ins}, fly_on_estimated_nav={cfg.fly_on_estimated_nav}, "
+            f"baro_aiding={cfg.baro_aiding}"
+        )
+    spec = scenario.ins_draw_spec()
+    T = cfg.dt_s
+    n = int(round(max_time_s / T))
+    if n < 1 or _check_positive_int("decimate", decimate) > n or n % decimate:
+        raise ValueError(f"linear_prediction: decimate = {decimate} must divide the {n} major steps of {max_time_s} s")
+    log = sim.run(setup, max_time_s=n * T, decimate=1).log
+    first = setup.init.nav
+
+    def series(name, x0):
+        return jnp.concatenate([jnp.asarray(x0)[None], getattr(log, name)], axis=0)
+
+    e = log.euler_rad
+    C = jax.vmap(rotations.euler_to_dcm)(e[:, 0], e[:, 1], e[:, 2])
+    navs = NavState(series("lat_rad", first.lat_rad), series("lon_rad", first.lon_rad), series("alt_m", first.alt_m),
+                    series("vel_ned_mps", first.vel_ned_mps), jnp.concatenate([first.C_bl[None], C], axis=0))  # fmt: skip
+    nav0 = jax.tree_util.tree_map(lambda a: a[:-1], navs)
+    nav1 = jax.tree_util.tree_map(lambda a: a[1:], navs)
+    f_b, w_ib = jax.jit(jax.vmap(lambda a, b: sim._ideal_held_sample(a, b, T)))(nav0, nav1)
+    t_s = jnp.arange(n + 1, dtype=jnp.float64) * T
+    z = jnp.zeros((n + 1, 3))
+    traj = Trajectory(t_s, navs, None, z, z, z, z, f_b, w_ib, z[:-1], z[:-1])
+    stats = jax.jit(ins_montecarlo.linear_error_statistics, static_argnames=("decimate", "stride"))
+    return stats(traj, spec, decimate=decimate, stride=stride)

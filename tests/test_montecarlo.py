@@ -113,14 +113,16 @@ def test_four_devices_and_two_processes_give_the_same_bits(tmp_path, reference):
     scen = _write_scenario(tmp_path)
     common = [scen, "-n", str(N_DRAWS), "--max-time", str(T_S), "--decimate", str(DECIMATE), "--quiet", "--lanes", "4",
               "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
-    # 4 virtual CPU devices, chunks of 16
+    # 4 virtual CPU devices, chunks of 16 (it fills the persistent compilation cache the next two reuse)
     p4 = _cli(common + ["--out", str(tmp_path / "four"), "--devices", "4", "--chunk", "16"],
               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    out, err = p4.communicate(timeout=600)
+    assert p4.returncode == 0, err[-3000:]
     # two processes sharing one study folder, 1 device each, chunks of 4
     procs = [_cli(common + ["--out", str(tmp_path / "shared"), "--devices", "1", "--chunk", "4",
                             "--process-index", str(i), "--process-count", "2"],
                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]  # fmt: skip
-    for p in [p4] + procs:
+    for p in procs:
         out, err = p.communicate(timeout=600)
         assert p.returncode == 0, err[-3000:]
     _assert_identical(reference, mc.load_result(str(tmp_path / "four")))
@@ -229,3 +231,41 @@ def test_bad_arguments_raise_value_errors(tmp_path):
         mc.run_study(SCENARIO, 4, str(tmp_path / "x"), process_index=2, process_count=2)
     with pytest.raises(ValueError, match="scenario"):
         mc.run_study("simple_ins", 4, str(tmp_path / "x"))
+
+
+# --- Monte Carlo RMS vs the linear-model covariance ---------------------------------------
+
+COV_DRAWS = 256
+COV_T_S = 90.0
+
+
+def test_monte_carlo_rms_agrees_with_the_linear_covariance_within_sampling_error(tmp_path):
+    """simple_ins route, 90 s, random sensor errors: RMS over 256 draws vs sqrt(m² + P) of the linear model.
+
+    The shipped scenario's 'thesis' IMU preset is deterministic (every draw the
+    same), so the study swaps in the tactical preset (random biases, scale
+    factors, misalignments, noise and drifts) and random initial errors.
+    Sampling error: for a zero-mean Gaussian component the RMS over N draws
+    has a relative standard deviation ≈ 1/√(2N) = 4.4 % for N = 256 (less
+    when the mean is not zero); the bound is 4 of those, 17.7 %, at every
+    logged time after the first 10 s, and the average ratio over time and
+    components must be within 3 %. Measured (90 s): largest deviations
+    4.6 % (position), 5.6 % (velocity), 9.2 % (attitude); mean ratios
+    0.995, 0.989, 1.037.
+    """
+    sc = _random_errors_scenario()
+    pred = mc.linear_prediction(sc, max_time_s=COV_T_S, decimate=100, stride=10)
+    res = mc.run_study(sc, COV_DRAWS, str(tmp_path / "cov"), max_time_s=COV_T_S, decimate=100, lanes=64,
+                       progress=False)  # fmt: skip
+    assert res.n_used == COV_DRAWS
+    np.testing.assert_allclose(res.time_s, np.asarray(pred.t_s)[1:], rtol=0, atol=1e-9)
+    bound = 4.0 / np.sqrt(2.0 * COV_DRAWS)
+    late = res.time_s > 10.0
+    ratios = []
+    for name, lin in (("ins_pos_err_ned_m", pred.rms.pos_ned_m), ("ins_vel_err_ned_mps", pred.rms.vel_ned_mps),
+                      ("ins_psi_rad", pred.rms.psi_rad)):  # fmt: skip
+        ratio = res.rms[name][late] / np.asarray(lin)[1:][late]
+        assert np.all(np.abs(ratio - 1.0) <= bound), (name, float(np.abs(ratio - 1.0).max()))
+        ratios.append(ratio)
+    mean_ratio = float(np.mean(ratios))
+    assert abs(mean_ratio - 1.0) <= 0.03, mean_ratio
