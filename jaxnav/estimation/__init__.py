@@ -5,24 +5,7 @@ every update with one QR factorisation (thesis Appendix B §7.7; Bierman
 1977; Grewal & Andrews §6.5).
 """
 
-from jaxnav.estimation.srkf import (
-    FilterResult,
-    Innovation,
-    SRKFState,
-    from_covariance,
-    measurement_update,
-    run_filter,
-    time_update,
-    to_covariance,
-)
+from jaxnav.estimation import srkf
+from jaxnav.estimation.srkf import *  # noqa: F403 (the public names listed in srkf.__all__)
 
-__all__ = [
-    "SRKFState",
-    "Innovation",
-    "FilterResult",
-    "time_update",
-    "measurement_update",
-    "run_filter",
-    "to_covariance",
-    "from_covariance",
-]
+__all__ = list(srkf.__all__)
