@@ -601,7 +601,7 @@ def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, strid
     on the sensor errors when the loop flies on the true navigation states)
     and logged at every major step; the held ideal IMU samples the external
     INS receives are rebuilt from consecutive true states
-    (:func:`jaxnav.sim._ideal_held_sample`, the same function the loop uses);
+    (:func:`jaxnav.sim.ideal_held_sample`, the same function the loop uses);
     then :func:`jaxnav.nav.ins_montecarlo.linear_error_statistics` propagates
     the mean and covariance of the augmented 33-state error model (thesis
     §3.5 sensor errors, :mod:`jaxnav.nav.error_model`) with the scenario's
@@ -649,7 +649,7 @@ def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, strid
                     series("vel_ned_mps", first.vel_ned_mps), jnp.concatenate([first.C_bl[None], C], axis=0))  # fmt: skip
     nav0 = jax.tree_util.tree_map(lambda a: a[:-1], navs)
     nav1 = jax.tree_util.tree_map(lambda a: a[1:], navs)
-    f_b, w_ib = jax.jit(jax.vmap(lambda a, b: sim._ideal_held_sample(a, b, T)))(nav0, nav1)
+    f_b, w_ib = jax.jit(jax.vmap(lambda a, b: sim.ideal_held_sample(a, b, T)))(nav0, nav1)
     t_s = jnp.arange(n + 1, dtype=jnp.float64) * T
     z = jnp.zeros((n + 1, 3))
     traj = Trajectory(t_s, navs, None, z, z, z, z, f_b, w_ib, z[:-1], z[:-1])

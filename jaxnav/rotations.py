@@ -59,6 +59,7 @@ __all__ = [
     "orthonormalize",
     "orthonormalize_symmetric",
     "rotation_vector_to_dcm",
+    "dcm_to_rotation_vector",
     "rotation_vector_to_quat",
 ]
 
@@ -694,6 +695,31 @@ def rotation_vector_to_dcm(phi_vec) -> jax.Array:
     )
     P = skew(phi)
     return jnp.eye(3, dtype=phi.dtype) + a * P + b * (P @ P)
+
+
+def dcm_to_rotation_vector(C) -> jax.Array:
+    """Rotation vector φ of a rotation matrix, the inverse of :func:`rotation_vector_to_dcm` (ϑ = |φ| ≤ π).
+
+    Via the quaternion q = (q0, u) = :func:`dcm_to_quat` (q0 ≥ 0):
+
+        φ = 2 atan2(|u|, q0) u / |u|
+
+    and for |u|² < 1e-12 the series (2/q0)(1 − |u|²/(3 q0²)) u, so the value
+    and its gradient are finite at φ = 0.
+
+    Args:
+        C: (3, 3) rotation matrix.
+
+    Returns:
+        (3,) rotation vector [rad].
+    """
+    q = dcm_to_quat(_checked("dcm_to_rotation_vector", "C", C, (3, 3)))
+    u = q[1:]
+    s2 = jnp.dot(u, u)
+    small = s2 < 1e-12
+    s = jnp.sqrt(jnp.where(small, 1.0, s2))
+    scale = jnp.where(small, 2.0 / q[0] * (1.0 - s2 / (3.0 * q[0] * q[0])), 2.0 * jnp.arctan2(s, q[0]) / s)
+    return scale * u
 
 
 def rotation_vector_to_quat(phi_vec) -> jax.Array:

@@ -33,7 +33,7 @@ One major step of length T (:func:`sim_step`):
    every step: the held controls jump at t_k), then Gram–Schmidt
    re-orthonormalisation of C_bl (thesis §2.1.3) and normalisation of q;
 3. sensors: the held ideal sample (f̄_b, ω̄_ib) of the step from the true
-   INS at t_k and t_k + T (:func:`_ideal_held_sample`); measured outputs
+   INS at t_k and t_k + T (:func:`ideal_held_sample`); measured outputs
    f̃_k, ω̃_k = imu_measure(f̄_b, ω̄_ib, k); the external INS is integrated
    over the same [t_k, t_k + T] with them held (its own solver state),
    then re-orthonormalised;
@@ -106,6 +106,7 @@ __all__ = [
     "RunResult",
     "LOG_UNITS",
     "setup_from_scenario",
+    "ideal_held_sample",
     "draw_inputs",
     "init_sim_state",
     "sim_step",
@@ -482,23 +483,7 @@ def _ext_field_baro(t, y, args):
     return strapdown_derivative_baro(nav, loop, f_meas, w_meas, h_baro, gains)
 
 
-def _dcm_log(C) -> jax.Array:
-    """Rotation vector φ with expm(skew(φ)) = C (inverse of Rodrigues' formula), via the quaternion.
-
-    With q = (q0, u) = dcm_to_quat(C) (q0 ≥ 0): φ = 2 atan2(|u|, q0) u / |u|,
-    and for |u|² < 1e-12 the series 2/q0 (1 − |u|²/(3 q0²)) u (finite value
-    and gradient at φ = 0).
-    """
-    q = rotations.dcm_to_quat(C)
-    u = q[1:]
-    s2 = jnp.dot(u, u)
-    small = s2 < 1e-12
-    s = jnp.sqrt(jnp.where(small, 1.0, s2))
-    scale = jnp.where(small, 2.0 / q[0] * (1.0 - s2 / (3.0 * q[0] * q[0])), 2.0 * jnp.arctan2(s, q[0]) / s)
-    return scale * u
-
-
-def _ideal_held_sample(nav0: NavState, nav1: NavState, T) -> tuple[jax.Array, jax.Array]:
+def ideal_held_sample(nav0: NavState, nav1: NavState, T) -> tuple[jax.Array, jax.Array]:
     """The constant ideal IMU sample over [t_k, t_k + T] that reproduces the true INS' motion over the step.
 
     The mechanisation (thesis (2.6), (2.15)) with held (f̄_b, ω̄_ib) gives,
@@ -546,7 +531,7 @@ def _ideal_held_sample(nav0: NavState, nav1: NavState, T) -> tuple[jax.Array, ja
 
     w_il_mean = 0.5 * (w_il(nav0) + w_il(nav1))
     C0, C1 = nav0.C_bl, nav1.C_bl
-    w_ib = _dcm_log(C0.T @ rotations.rotation_vector_to_dcm(T * w_il_mean) @ C1) / T
+    w_ib = rotations.dcm_to_rotation_vector(C0.T @ rotations.rotation_vector_to_dcm(T * w_il_mean) @ C1) / T
     C_m = rotations.rotation_vector_to_dcm(-0.5 * T * w_il_mean) @ C0 @ rotations.rotation_vector_to_dcm(0.5 * T * w_ib)
     a_mean = 0.5 * (strapdown_derivative(nav0, zero, zero).vel_ned_mps + strapdown_derivative(nav1, zero, zero).vel_ned_mps)
     rhs = (nav1.vel_ned_mps - nav0.vel_ned_mps) / T - a_mean
@@ -667,8 +652,7 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
 # ---------------------------------------------------------------------------
 
 
-def _nav_inputs(nav: NavState, out) -> guidance.NavInputs:
-    e = rotations.dcm_to_euler(nav.C_bl)
+def _nav_inputs(nav: NavState, e: rotations.EulerAngles, out) -> guidance.NavInputs:
     return guidance.NavInputs(
         lat_rad=nav.lat_rad,
         lon_rad=nav.lon_rad,
@@ -683,8 +667,7 @@ def _nav_inputs(nav: NavState, out) -> guidance.NavInputs:
     )
 
 
-def _ap_measurements(nav: NavState, out) -> control.AutopilotMeasurements:
-    e = rotations.dcm_to_euler(nav.C_bl)
+def _ap_measurements(nav: NavState, e: rotations.EulerAngles, out) -> control.AutopilotMeasurements:
     return control.AutopilotMeasurements(
         airspeed_mps=out.airspeed_mps,
         alpha_rad=out.alpha_rad,
@@ -720,7 +703,7 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
        then C_bl ← orth(C_bl) (thesis §2.1.3) and q ← q/|q|;
     3. sensors (thesis §3.5): (f̄_b, ω̄_ib) = the constant sample that
        carries the mechanisation from the true INS state at t_k to its
-       attitude and velocity at t_k + T (:func:`_ideal_held_sample`: what an
+       attitude and velocity at t_k + T (:func:`ideal_held_sample`: what an
        incremental IMU's Δθ/T, Δv/T with exact coning/sculling compensation
        delivers), (f̃_k, ω̃_k) = imu_measure(f̄_b, ω̄_ib, errors, noise_key, k, T);
        external INS: x̂(t_k + T) = solver.step(ẋ̂ = strapdown(x̂; f̃_k, ω̃_k))
@@ -754,8 +737,9 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
     def terrain_fn(lat, lon):
         return terrain.height_m(grid, lat, lon)
 
-    gstate, gcmd = guidance.guidance_step(state.guidance, _nav_inputs(nav_used, out), params.route, params.guidance, terrain_fn)
-    meas = _ap_measurements(nav_used, out)
+    euler = rotations.dcm_to_euler(nav_used.C_bl)
+    gstate, gcmd = guidance.guidance_step(state.guidance, _nav_inputs(nav_used, euler, out), params.route, params.guidance, terrain_fn)
+    meas = _ap_measurements(nav_used, euler, out)
     cmd = control.command_from_guidance(gcmd, meas.euler_rad[2], params.autopilot)
     ap_state, u_ap = control.autopilot_step(state.autopilot, cmd, meas, params.autopilot)
     open_loop = jnp.asarray(params.open_loop, jnp.bool_)
@@ -773,7 +757,7 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
 
     # 3. sensors and external INS over the same step
     if config.external_ins:
-        f_b, w_ib = _ideal_held_sample(tn, tn1, T)
+        f_b, w_ib = ideal_held_sample(tn, tn1, T)
         f_meas, w_meas, noise_next = imu.imu_measure(
             f_b, w_ib, inputs.imu_errors, inputs.noise_key, state.k, T, state.imu_noise
         )

@@ -599,3 +599,19 @@ def test_outputs_are_float64():
 def test_bad_shapes_and_options_raise_value_error_naming_argument(call, needle):
     with pytest.raises(ValueError, match=needle):
         call()
+
+
+def test_dcm_to_rotation_vector_inverts_rodrigues_including_small_and_near_pi_angles():
+    rng = np.random.default_rng(5)
+    axes = rng.normal(size=(200, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0.0, 3.1, 190), [0.0, 1e-9, 1e-7, 1e-5, 1e-3, 3.14, 3.1415, 0.5, 1.0, 2.0]])
+    for ax, th in zip(axes, angles):
+        phi = th * ax
+        back = np.asarray(rot.dcm_to_rotation_vector(rot.rotation_vector_to_dcm(jnp.asarray(phi))))
+        np.testing.assert_allclose(back, phi, rtol=0, atol=2e-12 if th < 3.0 else 1e-9)
+    # finite gradient at zero, equal to the identity (d log(expm(skew φ)) / dφ = I at φ = 0)
+    J = jax.jacfwd(lambda p: rot.dcm_to_rotation_vector(rot.rotation_vector_to_dcm(p)))(jnp.zeros(3))
+    np.testing.assert_allclose(np.asarray(J), np.eye(3), atol=1e-12)
+    with pytest.raises(ValueError, match="C"):
+        rot.dcm_to_rotation_vector(jnp.eye(2))

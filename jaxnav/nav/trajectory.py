@@ -303,13 +303,13 @@ def _held_samples(out0, out_mid, out1, dt):
     A_1 = rotations.rotation_vector_to_dcm(-dt * w_il)
     A_m = rotations.rotation_vector_to_dcm(-0.5 * dt * w_il)
     # gyro: the constant body rate whose body-side increment carries C0 into C1
-    w_ib = _dcm_log(C0.T @ A_1.T @ C1) / dt
+    w_ib = rotations.dcm_to_rotation_vector(C0.T @ A_1.T @ C1) / dt
     C_ins_m = A_m @ C0 @ rotations.rotation_vector_to_dcm(0.5 * dt * w_ib)
     # accelerometer: the constant f_b with the same ∫ C_bl f_b dt as the motion
     rhs = (C0 @ out0.f_b_mps2 + 4.0 * Cm @ out_mid.f_b_mps2 + C1 @ out1.f_b_mps2) / 6.0
     f_b = jnp.linalg.solve((C0 + 4.0 * C_ins_m + C1) / 6.0, rhs)
     # supervisor: the same for (P, Q, R) relative to L and for v_B
-    w_lb = _dcm_log(C0.T @ C1) / dt
+    w_lb = rotations.dcm_to_rotation_vector(C0.T @ C1) / dt
     C_sup_m = C0 @ rotations.rotation_vector_to_dcm(0.5 * dt * w_lb)
     v_mean = (out0.nav.vel_ned_mps + 4.0 * m.vel_ned_mps + out1.nav.vel_ned_mps) / 6.0
     v_b = jnp.linalg.solve((C0 + 4.0 * C_sup_m + C1) / 6.0, v_mean)
@@ -389,17 +389,6 @@ def generate(start: KinematicState, segments: Sequence[Segment], dt: float, *, s
 # ---------------------------------------------------------------------------
 
 
-def _dcm_log(C):
-    """Rotation vector of a rotation matrix (inverse of Rodrigues' formula), via the quaternion."""
-    q = rotations.dcm_to_quat(C)
-    u = q[1:]
-    s2 = jnp.dot(u, u)
-    small = s2 < 1e-12
-    s = jnp.sqrt(jnp.where(small, 1.0, s2))
-    angle_over_s = jnp.where(small, 2.0 / q[0] * (1.0 - s2 / (3.0 * q[0] * q[0])), 2.0 * jnp.arctan2(s, q[0]) / s)
-    return angle_over_s * u
-
-
 def from_nav_series(navs: NavState, dt) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Held ideal IMU samples from a user-supplied truth series sampled every ``dt``.
 
@@ -431,7 +420,7 @@ def from_nav_series(navs: NavState, dt) -> tuple[jax.Array, jax.Array, jax.Array
     dt = _f64(dt)
 
     def one(nav0, nav1):
-        w_lb = _dcm_log(nav0.C_bl.T @ nav1.C_bl) / dt
+        w_lb = rotations.dcm_to_rotation_vector(nav0.C_bl.T @ nav1.C_bl) / dt
         C_mid = nav0.C_bl @ rotations.rotation_vector_to_dcm(0.5 * dt * w_lb)
         mid = NavState(
             0.5 * (nav0.lat_rad + nav1.lat_rad),
