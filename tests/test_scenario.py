@@ -120,11 +120,20 @@ def test_gcas_ridge_plans_the_route_below_the_cross_mountain_summit_with_gcas_on
     assert bool(p.gcas_enabled) and p.gcas_horizon_s == 1.5 and p.gcas_threshold_m == 20.0 and p.gcas_nmax_g == 9.0
 
 
-@pytest.mark.parametrize("name,mode", [("gps_vs_dgps", "gps"), ("ins_dgps_fusion", "dgps")])
-def test_gps_placeholders_validate_and_say_gps_arrives_later(name, mode):
-    s = S.load_example(name)
-    assert s.gps is not None and s.gps.mode == mode
+def test_gps_placeholder_validates_and_says_gps_arrives_later():
+    s = S.load_example("gps_vs_dgps")
+    assert s.gps is not None and s.gps.mode == "gps"
     assert "later" in s.description and "GPS" in s.description
+
+
+def test_fusion_example_has_an_imu_the_22_state_filter_models_exactly():
+    s = S.load_example("ins_dgps_fusion")
+    assert s.gps is not None and s.gps.mode == "dgps" and s.gps.rate_hz == 1.0
+    spec = s.imu_spec()
+    for name in ("accel_misalignment_rad", "gyro_misalignment_rad"):
+        assert np.all(np.asarray(getattr(spec, name).std) == 0.0)
+    assert np.all(np.asarray(spec.accel_gm_std_mps2) == 0.0) and np.all(np.asarray(spec.gyro_gm_std_radps) == 0.0)
+    assert np.all(np.asarray(spec.accel_rw_density_mps3_rthz) > 0.0)
 
 
 def test_load_example_unknown_name_suggests_the_closest():

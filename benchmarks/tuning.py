@@ -1,0 +1,78 @@
+"""Noise tuning of the 22-state INS/DGPS filter with optax: wall time and what the tuned filters reach.
+
+Setup: the shipped ``ins_dgps_fusion`` scenario (thesis App. B §6.4) flown
+once for 600 s; 256 training draws and 128 held-out draws of its INS, 1 Hz
+DGPS and barometer; the filter's noise parameters (Q densities, R σ, P₀ σ)
+started wrong by ×10 or ×0.1 per field; 100 Adam iterations on mini-batches
+of 16 draws for (a) the truth-based loss and (b) the innovation NLL. The
+baseline is the filter with the true noise parameters on the same held-out
+draws. Prints one JSON line per measurement.
+
+    python benchmarks/tuning.py [--iters 100] [--batch 16] [--train 256] [--test 128] [--time 600]
+"""
+
+import argparse
+import json
+import time
+
+import jax
+import numpy as np
+
+import jaxnav  # noqa: F401  (x64)
+from jaxnav import scenario, tuning
+from jaxnav.estimation import ins_gps as ig
+
+FIELDS = ("accel_noise_mps2_rthz", "gyro_noise_radps_rthz", "accel_bias_walk_mps3_rthz", "gyro_bias_walk_radps2_rthz",
+          "gps_sigma_ned_m", "baro_sigma_m", "p0_sigma")
+FACTORS = (10.0, 0.1, 10.0, 0.1, 10.0, 0.1, 10.0)
+
+
+def emit(**kw):
+    print(json.dumps(kw), flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--iters", type=int, default=100)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--train", type=int, default=256)
+    ap.add_argument("--test", type=int, default=128)
+    ap.add_argument("--time", type=float, default=600.0)
+    a = ap.parse_args()
+
+    t0 = time.perf_counter()
+    fs = ig.setup_from_scenario(scenario.load_example("ins_dgps_fusion"), max_time_s=a.time)
+    train = ig.simulate_fusion_draws(fs.trajectory, fs.spec, jax.random.key(1), a.train, fs.samples_per_epoch)
+    test = ig.simulate_fusion_draws(fs.trajectory, fs.spec, jax.random.key(2), a.test, fs.samples_per_epoch)
+    p_train, p_test = tuning.prepare(train), tuning.prepare(test)
+    jax.block_until_ready((p_train, p_test))
+    emit(what="data", seconds=round(time.perf_counter() - t0, 1), train_draws=a.train, test_draws=a.test,
+         epochs=int(train.z.shape[1]), gps_rate_hz=1.0)
+
+    true = fs.noise
+    wrong = tuning.scale_noise(true, dict(zip(FIELDS, FACTORS)))
+    rms_true = float(np.linalg.norm(tuning.corrected_rms(true, p_test)))
+    rms_wrong = float(np.linalg.norm(tuning.corrected_rms(wrong, p_test)))
+    emit(what="baseline", heldout_rms_true_m=rms_true, heldout_rms_wrong_start_m=rms_wrong)
+    for loss in ("truth", "nll"):
+        r = tuning.tune(loss, wrong, p_train, fields=FIELDS, n_iter=a.iters, batch_size=a.batch)
+        rms = float(np.linalg.norm(tuning.corrected_rms(r.noise, p_test)))
+        emit(what=f"tune_{loss}", iterations=a.iters, batch=a.batch, wall_s=round(r.wall_s, 2),
+             compile_s=round(r.compile_s, 2), heldout_rms_m=rms, ratio_to_true=rms / rms_true,
+             gps_sigma_ratio=(np.asarray(r.noise.gps_sigma_ned_m) / np.asarray(true.gps_sigma_ned_m)).round(4).tolist(),
+             baro_sigma_ratio=round(float(r.noise.baro_sigma_m / true.baro_sigma_m), 4),
+             loss_first=float(r.loss_history[0]), loss_last=float(r.loss_history[-1]))
+    # cost of one full-batch gradient (all training draws), for reference
+    theta = tuning.to_unconstrained(wrong, FIELDS)
+    g = jax.jit(jax.value_and_grad(tuning.nll_loss))
+    jax.block_until_ready(g(theta, wrong, p_train))
+    times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        jax.block_until_ready(g(theta, wrong, p_train))
+        times.append(time.perf_counter() - t)
+    emit(what="full_batch_gradient", draws=a.train, median_s=round(float(np.median(times)), 2))
+
+
+if __name__ == "__main__":
+    main()

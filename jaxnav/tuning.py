@@ -1,0 +1,429 @@
+"""Gradient-based tuning of the INS/DGPS filter's noise parameters, and error budgets by automatic differentiation.
+
+The 22-state filter of :mod:`jaxnav.estimation.ins_gps` is a differentiable
+function of its noise parameters θ (Q densities, R standard deviations,
+initial standard deviations), so θ can be fitted with ``optax`` on
+
+(a) a **truth-based loss** — the RMS corrected position error over Monte Carlo
+    draws, available in simulation::
+
+        L_a(θ) = sqrt( (1/(D N)) Σ_d Σ_{k=1}^{N} |δp_{d,k} − δp̂_{d,k}(θ)|² )
+
+(b) the **innovation negative log-likelihood**, available without truth
+    (Mehra, "Approaches to adaptive filtering", IEEE TAC 17(5), 1972;
+    Särkkä, *Bayesian Filtering and Smoothing*, 2013, §12.3 "parameter
+    estimation by the energy function")::
+
+        L_b(θ) = −(1/(D N)) Σ_d Σ_k ln N(ν_{d,k}; 0, C_{d,k}(θ))
+
+Parameters live in an unconstrained space: θ = ln σ for every tuned field
+of :class:`jaxnav.estimation.ins_gps.FilterNoise` (positivity for free; a
+×10 error is a shift of ln 10). Φ_k and the unit-PSD noise square roots do
+not depend on θ and are computed once (:func:`prepare`); each iteration
+runs only the covariance recursion (``form="covariance"``,
+``update="standard"``) vmapped over a mini-batch of draws, under
+``jax.value_and_grad`` with optional ``jax.checkpoint`` blocks.
+
+:func:`error_budget` differentiates a Monte Carlo RMS error with respect to
+scale factors λ_g on groups of sensor-error standard deviations (the draws
+are σ ⊙ z with fixed z — common random numbers — so the Monte Carlo RMS is a
+smooth function of σ); forward mode (``jax.jacfwd``) carries one tangent per
+group through the INS, the measurements and the filter.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxnav.estimation import ins_gps as ig
+
+__all__ = [
+    "TUNABLE_FIELDS",
+    "TuningProblem",
+    "TuneResult",
+    "prepare",
+    "to_unconstrained",
+    "from_unconstrained",
+    "scale_noise",
+    "truth_loss",
+    "nll_loss",
+    "corrected_rms",
+    "tune",
+    "BUDGET_GROUPS",
+    "error_budget",
+]
+
+TUNABLE_FIELDS = tuple(ig.FilterNoise._fields)
+"""Names of the :class:`~jaxnav.estimation.ins_gps.FilterNoise` fields that can be tuned."""
+
+_F = jnp.float64
+_AX = ig.FusionData(None, 0, 0, 0, 0, 0)
+
+
+class TuningProblem(NamedTuple):
+    """Draws and their noise-independent model matrices (:func:`prepare`).
+
+    Attributes:
+        data: :class:`~jaxnav.estimation.ins_gps.FusionData` with a leading draw axis (``t_s`` shared).
+        models: :class:`~jaxnav.estimation.ins_gps.FilterModels` with a leading draw axis.
+    """
+
+    data: ig.FusionData
+    models: ig.FilterModels
+
+    @property
+    def n_draws(self) -> int:
+        """Number of draws D."""
+        return int(self.data.z.shape[0])
+
+
+class TuneResult(NamedTuple):
+    """Outcome of :func:`tune`.
+
+    Attributes:
+        noise: the tuned :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
+        theta: the tuned unconstrained parameters (field → ln σ).
+        loss_history: (n_iter,) mini-batch loss at each iteration (before its step).
+        wall_s: wall time of the iterations [s] (compilation excluded).
+        compile_s: time of the first (compiling) iteration [s].
+    """
+
+    noise: ig.FilterNoise
+    theta: dict
+    loss_history: np.ndarray
+    wall_s: float
+    compile_s: float
+
+
+def prepare(data: ig.FusionData) -> TuningProblem:
+    """Precompute Φ_k and the unit-PSD Q_d roots of every draw (:func:`jaxnav.estimation.ins_gps.precompute_models`).
+
+    Memory: D·N·22·61 float64 (≈ 1.6 GB for 256 draws of 600 epochs).
+
+    Args:
+        data: :class:`~jaxnav.estimation.ins_gps.FusionData` with a draw axis
+            (from :func:`jaxnav.estimation.ins_gps.simulate_fusion_draws`).
+
+    Returns:
+        :class:`TuningProblem`.
+    """
+    if not isinstance(data, ig.FusionData) or data.z.ndim != 3:
+        raise ValueError("prepare: data must be a FusionData with a leading draw axis (from simulate_fusion_draws)")
+    t = jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape)
+    models = jax.jit(jax.vmap(ig.precompute_models))(data._replace(t_s=t))
+    return TuningProblem(data, models)
+
+
+def _check_fields(func: str, fields) -> tuple[str, ...]:
+    fields = tuple(fields)
+    bad = [f for f in fields if f not in TUNABLE_FIELDS]
+    if bad or not fields:
+        raise ValueError(f"{func}: fields must be a non-empty subset of {TUNABLE_FIELDS}, got {fields!r}")
+    return fields
+
+
+def to_unconstrained(noise: ig.FilterNoise, fields: Sequence[str]) -> dict:
+    """θ = {field: ln σ} for the tuned fields (each σ must be > 0).
+
+    Args:
+        noise: :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
+        fields: names of the tuned fields.
+
+    Returns:
+        dict field → ln of the field's array.
+    """
+    fields = _check_fields("to_unconstrained", fields)
+    out = {}
+    for f in fields:
+        v = np.asarray(getattr(noise, f), dtype=float)
+        if np.any(v <= 0.0) or not np.all(np.isfinite(v)):
+            raise ValueError(f"to_unconstrained: noise.{f} must be > 0 to be tuned in log space, got {v.tolist()}")
+        out[f] = jnp.log(jnp.asarray(v, _F))
+    return out
+
+
+def from_unconstrained(theta: dict, base: ig.FilterNoise) -> ig.FilterNoise:
+    """The :class:`~jaxnav.estimation.ins_gps.FilterNoise` with σ = exp(θ) in the tuned fields and ``base`` elsewhere.
+
+    Args:
+        theta: dict field → ln σ.
+        base: the untuned values.
+
+    Returns:
+        :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
+    """
+    _check_fields("from_unconstrained", theta.keys())
+    return base._replace(**{f: jnp.exp(v) for f, v in theta.items()})
+
+
+def scale_noise(noise: ig.FilterNoise, factors: dict) -> ig.FilterNoise:
+    """``noise`` with field f multiplied by ``factors[f]`` (e.g. the ×10 wrong start of a tuning run).
+
+    Args:
+        noise: :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
+        factors: dict field → positive factor.
+
+    Returns:
+        the scaled :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
+    """
+    _check_fields("scale_noise", factors.keys())
+    return noise._replace(**{f: getattr(noise, f) * float(c) for f, c in factors.items()})
+
+
+def _batched_filter(noise, data, models, checkpoint_every):
+    def one(d, m):
+        return ig.run_ins_gps_filter(d, noise, form="covariance", update="standard", models=m,
+                                     checkpoint_every=checkpoint_every)
+
+    t = jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape)
+    return jax.vmap(one)(data._replace(t_s=t), models)
+
+
+def truth_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoint_every: int | None = None):
+    """L_a: RMS corrected position error [m] over the draws and epochs k ≥ 1 (module docstring).
+
+    The corrected position error of the feed-forward correction is
+    δp − δp̂ (:func:`jaxnav.estimation.ins_gps.correct_ins`, to within 1e-7
+    relative).
+
+    Args:
+        theta: unconstrained parameters (:func:`to_unconstrained`).
+        base: values of the untuned fields.
+        problem: :class:`TuningProblem`.
+        checkpoint_every: optional remat block length (divides N).
+
+    Returns:
+        scalar RMS [m].
+    """
+    res = _batched_filter(from_unconstrained(theta, base), problem.data, problem.models, checkpoint_every)
+    err = problem.data.truth_state[:, 1:, ig.POS] - res.x[:, 1:, ig.POS]
+    return jnp.sqrt(jnp.mean(jnp.sum(err * err, axis=-1)))
+
+
+def nll_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoint_every: int | None = None):
+    """L_b: mean negative innovation log-likelihood per epoch and draw (module docstring).
+
+    Args:
+        theta: unconstrained parameters.
+        base: values of the untuned fields.
+        problem: :class:`TuningProblem`.
+        checkpoint_every: optional remat block length.
+
+    Returns:
+        scalar −mean ln N(ν; 0, C).
+    """
+    res = _batched_filter(from_unconstrained(theta, base), problem.data, problem.models, checkpoint_every)
+    return -jnp.mean(res.log_likelihood)
+
+
+@jax.jit
+def _rms_components(noise, data, models):
+    res = _batched_filter(noise, data, models, None)
+    err = data.truth_state[:, 1:, ig.POS] - res.x[:, 1:, ig.POS]
+    return jnp.sqrt(jnp.mean(err * err, axis=(0, 1)))
+
+
+def corrected_rms(noise: ig.FilterNoise, problem: TuningProblem) -> np.ndarray:
+    """RMS corrected position error per NED axis [m] of a filter over the draws of ``problem`` (epochs k ≥ 1).
+
+    Args:
+        noise: :class:`~jaxnav.estimation.ins_gps.FilterNoise` of the filter.
+        problem: :class:`TuningProblem` (e.g. held-out draws).
+
+    Returns:
+        (3,) RMS [m].
+    """
+    return np.asarray(_rms_components(noise, problem.data, problem.models))
+
+
+def _take(problem: TuningProblem, idx) -> TuningProblem:
+    data = problem.data
+    sub = jax.tree.map(lambda a: jnp.take(a, idx, axis=0), data._replace(t_s=None))
+    models = jax.tree.map(lambda a: jnp.take(a, idx, axis=0), problem.models)
+    return TuningProblem(sub._replace(t_s=data.t_s), models)
+
+
+def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *, fields: Sequence[str],
+         n_iter: int = 100, batch_size: int | None = None, optimizer: optax.GradientTransformation | None = None,
+         seed: int = 0, checkpoint_every: int | None = None) -> TuneResult:
+    """Fit the tuned fields of the filter's noise parameters by gradient descent (optax).
+
+    Each iteration evaluates ``loss`` and its gradient on a mini-batch of
+    ``batch_size`` draws (all draws when None; the batches cycle through a
+    random permutation of the draws, reshuffled each pass) and applies one
+    optimiser step to θ = ln σ. The default optimiser is Adam (Kingma & Ba,
+    2015) with a learning rate decaying exponentially from 0.3 to 0.009
+    over ``n_iter`` (lr_k = 0.3 · 0.03^(k/n_iter)).
+
+    Args:
+        loss: ``"truth"`` (:func:`truth_loss`), ``"nll"`` (:func:`nll_loss`) or a
+            callable ``loss(theta, base, problem, checkpoint_every)``.
+        noise0: starting :class:`~jaxnav.estimation.ins_gps.FilterNoise` (also the
+            values of the untuned fields).
+        problem: :class:`TuningProblem` of the training draws.
+        fields: names of the tuned fields.
+        n_iter: iterations (≥ 1).
+        batch_size: draws per iteration (1 … D), or None for all.
+        optimizer: an ``optax.GradientTransformation`` (default above).
+        seed: seed of the batch permutation.
+        checkpoint_every: remat block length for the filter scan (divides N).
+
+    Returns:
+        :class:`TuneResult`.
+    """
+    fields = _check_fields("tune", fields)
+    if isinstance(loss, str):
+        if loss not in ("truth", "nll"):
+            raise ValueError(f"tune: loss must be 'truth', 'nll' or a callable, got {loss!r}")
+        loss_fn = truth_loss if loss == "truth" else nll_loss
+    elif callable(loss):
+        loss_fn = loss
+    else:
+        raise ValueError(f"tune: loss must be 'truth', 'nll' or a callable, got {type(loss).__name__}")
+    if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 1:
+        raise ValueError(f"tune: n_iter must be an int >= 1, got {n_iter!r}")
+    D = problem.n_draws
+    B = D if batch_size is None else batch_size
+    if isinstance(B, bool) or not isinstance(B, int) or not 1 <= B <= D:
+        raise ValueError(f"tune: batch_size must be None or an int in [1, {D}], got {batch_size!r}")
+    if optimizer is None:
+        def schedule(count):
+            return 0.3 * 0.03 ** (jnp.asarray(count).astype(_F) / float(n_iter))
+
+        optimizer = optax.adam(schedule)
+    theta = to_unconstrained(noise0, fields)
+    base = noise0
+    opt_state = optimizer.init(theta)
+
+    @jax.jit
+    def step(theta, opt_state, idx):
+        sub = _take(problem, idx)
+        value, grad = jax.value_and_grad(loss_fn)(theta, base, sub, checkpoint_every)
+        # optax mixes its int32 step counter with floats; allow that even under strict promotion
+        with jax.numpy_dtype_promotion("standard"):
+            updates, opt_state = optimizer.update(grad, opt_state, theta)
+            theta = optax.apply_updates(theta, updates)
+        return theta, opt_state, value
+
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(D)
+    pos = 0
+    history = np.empty(n_iter)
+    t_start = time.perf_counter()
+    compile_s = 0.0
+    for it in range(n_iter):
+        if pos + B > D:
+            order = rng.permutation(D)
+            pos = 0
+        idx = jnp.asarray(order[pos:pos + B], jnp.int64)
+        pos += B
+        theta, opt_state, value = step(theta, opt_state, idx)
+        history[it] = float(value)
+        if it == 0:
+            compile_s = time.perf_counter() - t_start
+            t_iter = time.perf_counter()
+    wall = time.perf_counter() - t_iter if n_iter > 1 else 0.0
+    return TuneResult(from_unconstrained(theta, base), theta, history, wall, compile_s)
+
+
+# ---------------------------------------------------------------------------
+# error budget
+# ---------------------------------------------------------------------------
+
+BUDGET_GROUPS = {
+    "accel_bias": ("ins", "imu", "accel_bias_mps2"),
+    "gyro_bias": ("ins", "imu", "gyro_bias_radps"),
+    "accel_scale_factor": ("ins", "imu", "accel_scale_factor"),
+    "gyro_scale_factor": ("ins", "imu", "gyro_scale_factor"),
+    "accel_noise": ("ins", "imu", "accel_noise_density_mps2_rthz"),
+    "gyro_noise": ("ins", "imu", "gyro_noise_density_radps_rthz"),
+    "initial_position": ("ins", "pos_std_ned_m"),
+    "initial_velocity": ("ins", "vel_std_ned_mps"),
+    "initial_attitude": ("ins", "att_std_rad"),
+    "gps_noise": ("gps_sigma_ned_m",),
+    "baro_bias": ("baro", "alt_bias_m"),
+}
+"""Groups of sensor-error standard deviations of a :class:`~jaxnav.estimation.ins_gps.FusionSpec` (path of the field)."""
+
+
+def _scaled_spec(spec: ig.FusionSpec, lam: jax.Array, groups: Sequence[str]) -> ig.FusionSpec:
+    from jaxnav.nav.imu import MeanStd
+
+    def scale(obj, path, c):
+        head, rest = path[0], path[1:]
+        value = getattr(obj, head)
+        if rest:
+            return obj._replace(**{head: scale(value, rest, c)})
+        if isinstance(value, MeanStd):
+            return obj._replace(**{head: MeanStd(value.mean, value.std * c)})
+        return obj._replace(**{head: value * c})
+
+    for g, c in zip(groups, lam):
+        spec = scale(spec, BUDGET_GROUPS[g], c)
+    return spec
+
+
+def error_budget(trajectory, spec: ig.FusionSpec, noise: ig.FilterNoise, key, n_draws: int, samples_per_epoch: int, *,
+                 groups: Sequence[str] | None = None, corrected: bool = True, epoch: int = -1):
+    """Sensitivities of a Monte Carlo RMS position error to each group of sensor-error σ, by forward-mode AD.
+
+    With draws x_d(λ) built from fixed standard normals z_d (common random
+    numbers) and σ_g → λ_g σ_g, the estimator
+
+        RMS(λ) = sqrt( (1/D) Σ_d |e_d(λ)|² ),   e_d = horizontal position error at ``epoch``
+
+    (``corrected=True``: the filter-corrected error δp − δp̂ with the filter
+    ``noise`` held fixed; ``False``: the free INS error δp) is differentiated
+    at λ = 1. ∂RMS/∂λ_g is the change of RMS per relative change of σ_g;
+    dividing by σ_g gives ∂RMS/∂σ_g per unit of the σ (for a group of
+    equal σs).
+
+    Args:
+        trajectory: truth :class:`~jaxnav.nav.trajectory.Trajectory`.
+        spec: :class:`~jaxnav.estimation.ins_gps.FusionSpec` (truth).
+        noise: filter :class:`~jaxnav.estimation.ins_gps.FilterNoise` (fixed).
+        key: master PRNG key (the same draws for every λ).
+        n_draws: number of draws D.
+        samples_per_epoch: IMU samples per filter epoch.
+        groups: names from :data:`BUDGET_GROUPS` (default all).
+        corrected: corrected (True) or free-INS (False) error.
+        epoch: the epoch index whose error is used (default the last).
+
+    Returns:
+        (rms [m], dict group → ∂RMS/∂λ_g [m]).
+    """
+    groups = tuple(BUDGET_GROUPS) if groups is None else tuple(groups)
+    bad = [g for g in groups if g not in BUDGET_GROUPS]
+    if bad or not groups:
+        raise ValueError(f"error_budget: groups must be a non-empty subset of {tuple(BUDGET_GROUPS)}, got {groups!r}")
+    if isinstance(n_draws, bool) or not isinstance(n_draws, int) or n_draws < 2:
+        raise ValueError(f"error_budget: n_draws must be an int >= 2, got {n_draws!r}")
+    rms_fn = _budget_fn(groups, bool(corrected), int(epoch), samples_per_epoch)
+    lam = jnp.ones(len(groups), _F)
+    rms, jac = rms_fn(lam, trajectory, spec, noise, key, jnp.arange(n_draws, dtype=jnp.int64))
+    return float(rms), {g: float(j) for g, j in zip(groups, np.asarray(jac))}
+
+
+@functools.lru_cache(maxsize=16)
+def _budget_fn(groups, corrected, epoch, m):
+    def rms(lam, trajectory, spec, noise, key, idx):
+        s = _scaled_spec(spec, lam, groups)
+        data = jax.vmap(ig.simulate_fusion_draw, in_axes=(0, None, None, None, None))(idx, key, trajectory, s, m)
+        data = data._replace(t_s=data.t_s[0])
+        e = data.truth_state[:, epoch, 0:2]
+        if corrected:
+            res = jax.vmap(lambda d: ig.run_ins_gps_filter(d, noise, form="covariance"), in_axes=(_AX,))(data)
+            e = e - res.x[:, epoch, 0:2]
+        return jnp.sqrt(jnp.mean(jnp.sum(e * e, axis=-1)))
+
+    def value_and_jac(lam, *args):
+        return rms(lam, *args), jax.jacfwd(rms)(lam, *args)
+
+    return jax.jit(value_and_jac)

@@ -1,0 +1,292 @@
+"""The 22-state INS/DGPS filter: model matrices against independent derivations, the two filter forms
+against each other, and consistency (NEES/NIS) over Monte Carlo draws."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from jaxnav import earth, rotations
+from jaxnav.estimation import ins_gps as ig
+from jaxnav.nav import baro, error_model, imu
+from jaxnav.nav import trajectory as tj
+from jaxnav.nav.ins_montecarlo import InsDrawSpec
+from jaxnav.nav.strapdown import NavState, nav_errors, strapdown_derivative
+
+DT_IMU = 0.04
+PER_EPOCH = 25  # 1 Hz filter
+N_DRAWS = 200
+AX = ig.FusionData(None, 0, 0, 0, 0, 0)
+
+
+def _f(x):
+    return jnp.asarray(x, jnp.float64)
+
+
+def _spec():
+    ms = imu.MeanStd
+    z3 = np.zeros(3)
+    s = imu.PRESETS["tactical"]._replace(
+        accel_misalignment_rad=ms(z3, z3), gyro_misalignment_rad=ms(z3, z3),
+        accel_gm_std_mps2=z3, gyro_gm_std_radps=z3,
+        accel_rw_density_mps3_rthz=np.full(3, 3e-5), gyro_rw_density_radps2_rthz=np.full(3, 3e-8),
+        gyro_bias_radps=ms(z3, np.full(3, 3.0 * imu.DEG_PER_HOUR_TO_RADPS)),
+    )
+    s = jax.tree.map(_f, s)
+    zero = ms(_f(0.0), _f(0.0))
+    return ig.FusionSpec(
+        InsDrawSpec(s, _f([5.0, 5.0, 5.0]), _f([0.1, 0.1, 0.1]), _f([5e-4, 5e-4, 2e-3])),
+        baro.BaroErrorSpec(zero, zero, ms(_f(0.0), _f(10.0)), _f(1.0)),
+        _f([2.0, 2.0, 3.0]),
+    )
+
+
+@pytest.fixture(scope="module")
+def traj():
+    start = tj.KinematicState(*(_f(x) for x in (0.6, 0.3, 1000.0, 200.0, 0.3, 0.0, 0.0)))
+    segs = (tj.straight(20.0) + tj.level_turn(0.06, 200.0, 40.0) + tj.climb(0.05, 30.0)
+            + tj.accelerate(1.0, 30.0) + tj.level_turn(-0.06, 200.0, 40.0) + tj.straight(40.0))
+    return jax.jit(lambda s: tj.generate(s, segs, DT_IMU))(start)
+
+
+@pytest.fixture(scope="module")
+def draws(traj):
+    return ig.simulate_fusion_draws(traj, _spec(), jax.random.key(11), N_DRAWS, PER_EPOCH)
+
+
+@pytest.fixture(scope="module")
+def filtered(draws):
+    noise = ig.true_noise(_spec())
+    return jax.jit(jax.vmap(lambda d: ig.run_ins_gps_filter(d, noise), in_axes=(AX,)))(draws)
+
+
+def _one(draws, i=0):
+    return jax.tree.map(lambda a: a[i], draws._replace(t_s=jnp.broadcast_to(draws.t_s, (N_DRAWS,) + draws.t_s.shape)))
+
+
+# --- model matrices ----------------------------------------------------------------------
+
+
+def test_coupling_blocks_equal_jacobians_of_the_mechanisation(draws):
+    """∂(ẋ_nav)/∂(b_a, b_g, s_a, s_g) by jacfwd of strapdown_derivative with the sensor-error model."""
+    d = _one(draws)
+    k = 40
+    nav = jax.tree.map(lambda a: a[k], d.nav)
+    C = nav.C_bl
+    f_b = _f([0.3, -0.2, -9.7])
+    w_b = _f([0.01, -0.02, 0.05])
+    means = ig.IntervalMeans(C, C * f_b[None, :], C * w_b[None, :], C @ f_b)
+    F, G = ig.error_dynamics_22(nav, means)
+
+    def xdot(p):
+        b_a, b_g, s_a, s_g = p[0:3], p[3:6], p[6:9], p[9:12]
+        der = strapdown_derivative(nav, f_b + b_a + s_a * f_b, w_b + b_g + s_g * w_b)
+        # the velocity derivative and the attitude-error rate ψ̇ = −(Ċ_est − Ċ) Cᵀ read as a vector
+        dC = der.C_bl @ C.T
+        psi_dot = -jnp.array([dC[2, 1], dC[0, 2], dC[1, 0]])
+        return jnp.concatenate([der.vel_ned_mps, psi_dot])
+
+    J = jax.jacfwd(xdot)(jnp.zeros(12))
+    J0 = xdot(jnp.zeros(12))
+    del J0
+    np.testing.assert_allclose(F[3:6, 9:12], J[0:3, 0:3], atol=1e-12)
+    np.testing.assert_allclose(F[3:6, 15:18], J[0:3, 6:9], atol=1e-12)
+    np.testing.assert_allclose(F[6:9, 12:15], J[3:6, 3:6], atol=1e-12)
+    np.testing.assert_allclose(F[6:9, 18:21], J[3:6, 9:12], atol=1e-12)
+    # navigation block: the 9-state model at the mean specific force
+    F9, G9 = error_model.error_dynamics_jacfwd(nav, f_b, w_b)
+    np.testing.assert_allclose(F[:9, :9], F9, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(G[3:9, 0:6], G9[3:9, :], atol=1e-15)
+    assert np.all(np.asarray(F[9:, :]) == 0.0)
+
+
+def test_discretisation_equals_van_loan(draws):
+    d = _one(draws)
+    nav = jax.tree.map(lambda a: a[60], d.nav)
+    means = jax.tree.map(lambda a: a[60], d.means)
+    F, G = ig.error_dynamics_22(nav, means)
+    psd = ig._psd(ig.true_noise(_spec()))
+    Phi, Gam = ig.discretize_22(F, G, psd, 1.0)
+    Phi_ref, Qd_ref = error_model.van_loan(F, G, jnp.diag(psd), 1.0)
+    # order-4 series: the first neglected term involves products with the 1e-3 s⁻¹ rate entries
+    assert float(jnp.max(jnp.abs(Phi - Phi_ref))) < 1e-7 * float(jnp.max(jnp.abs(Phi_ref)))
+    Qd = np.asarray(Gam @ Gam.T)
+    scale = np.sqrt(np.outer(np.diag(Qd_ref), np.diag(Qd_ref)))
+    mask = scale > 0
+    np.testing.assert_array_less(np.abs(Qd - np.asarray(Qd_ref))[mask] / scale[mask], 1e-8)
+    with pytest.raises(ValueError, match="order"):
+        ig.discretize_22(F, G, psd, 1.0, order=0)
+
+
+def test_measurement_model_signs():
+    H = np.asarray(ig.measurement_matrix())
+    dx = np.arange(1.0, 23.0)
+    z = H @ dx
+    np.testing.assert_array_equal(z[:3], dx[:3])
+    assert z[3] == -dx[2] - dx[21]  # h_INS − h_baro = −δp_D − b_baro
+
+
+def test_correct_ins_removes_a_known_error():
+    nav = NavState(_f(0.7), _f(-1.2), _f(3000.0), _f([150.0, -40.0, 3.0]), rotations.euler_to_dcm(0.4, 0.05, -0.2))
+    dx = np.zeros(22)
+    dx[:9] = [30.0, -20.0, 8.0, 0.5, -0.3, 0.1, 1e-3, -2e-3, 3e-3]
+    ins = error_model.perturb_nav(nav, _f(dx[:9]))
+    e = nav_errors(ig.correct_ins(ins, _f(dx)), nav)
+    # second order: ψ² ~ 1e-5 rad, position radii at the INS vs the truth ~ δp²/R
+    np.testing.assert_allclose(e.pos_ned_m, 0.0, atol=1e-3)
+    np.testing.assert_allclose(e.vel_ned_mps, 0.0, atol=1e-12)
+    np.testing.assert_allclose(e.psi_rad, 0.0, atol=2e-5)
+    with pytest.raises(ValueError, match="x_hat"):
+        ig.correct_ins(ins, jnp.zeros(3))
+
+
+# --- the two forms ---------------------------------------------------------------------
+
+
+def test_sqrt_joseph_standard_and_precomputed_agree_with_an_outage(draws):
+    d = _one(draws, 3)
+    mask = np.array(d.mask)
+    mask[50:80, :3] = False  # 30 s GPS outage, barometer still there
+    d = d._replace(mask=jnp.asarray(mask))
+    noise = ig.true_noise(_spec())
+    run = jax.jit(ig.run_ins_gps_filter, static_argnames=("form", "update", "checkpoint_every"))
+    a = run(d, noise, form="sqrt")
+    b = run(d, noise, form="covariance")
+    c = run(d, noise, form="covariance", update="standard", models=ig.precompute_models(d))
+    e = run(d, noise, form="sqrt", checkpoint_every=113)  # N = 226
+    sd = np.sqrt(np.diagonal(np.asarray(b.P), axis1=1, axis2=2))
+    for r in (a, c, e):
+        np.testing.assert_allclose(np.asarray(r.x) / sd, np.asarray(b.x) / sd, atol=1e-8)
+        np.testing.assert_allclose(np.asarray(r.P) / (sd[:, :, None] * sd[:, None, :]),
+                                   np.asarray(b.P) / (sd[:, :, None] * sd[:, None, :]), atol=1e-8)
+        np.testing.assert_allclose(r.log_likelihood, b.log_likelihood, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(np.asarray(a.dof[50:80]), 1.0)
+    np.testing.assert_array_equal(np.asarray(a.dof[:50]), 4.0)
+    # the horizontal position uncertainty grows through the outage and collapses after it
+    sig_n = sd[:, 0]
+    assert sig_n[80] > 3.0 * sig_n[50] and sig_n[85] < 0.5 * sig_n[80]
+
+
+def test_gradients_of_the_two_forms_agree_with_finite_differences(draws):
+    d = jax.tree.map(lambda a: a[:41], _one(draws, 5)._replace(z=_one(draws, 5).z))
+    d = d._replace(z=d.z[:40], mask=d.mask[:40], means=jax.tree.map(lambda a: a[:40], d.means))
+    noise = ig.true_noise(_spec())
+
+    def loss(log_gps, form):
+        nz = noise._replace(gps_sigma_ned_m=jnp.exp(log_gps))
+        return jnp.sum(ig.run_ins_gps_filter(d, nz, form=form).log_likelihood)
+
+    p = jnp.log(noise.gps_sigma_ned_m) + _f([0.3, -0.2, 0.1])
+    g_sqrt = jax.grad(loss)(p, "sqrt")
+    g_cov = jax.grad(loss)(p, "covariance")
+    np.testing.assert_allclose(g_sqrt, g_cov, rtol=1e-8)
+    h = 1e-5
+    fd = [(loss(p.at[i].add(h), "covariance") - loss(p.at[i].add(-h), "covariance")) / (2 * h) for i in range(3)]
+    np.testing.assert_allclose(g_cov, jnp.stack(fd), rtol=1e-6)
+
+
+# --- consistency over draws ------------------------------------------------------------
+
+
+def test_nees_and_nis_within_their_chi2_bounds(draws, filtered):
+    """Bar-Shalom et al. §5.4.2: the draw-averaged NEES (22 dof) and NIS (4 dof) at each epoch
+    lie in their two-sided 95 % χ² intervals for ≈ 95 % of the epochs, and their averages over
+    all epochs lie in the interval of the pooled mean."""
+    ne = np.asarray(ig.nees(draws.truth_state, filtered.x, filtered.P))  # (draws, N+1)
+    nis = np.asarray(filtered.nis)
+    n_ep = ne.shape[1]
+    lo, hi = ig.chi2_bounds(22 * N_DRAWS, N_DRAWS)
+    inside = np.mean((ne.mean(0) > lo) & (ne.mean(0) < hi))
+    lo_n, hi_n = ig.chi2_bounds(4 * N_DRAWS, N_DRAWS)
+    inside_nis = np.mean((nis.mean(0) > lo_n) & (nis.mean(0) < hi_n))
+    # per-epoch averages are correlated in time, so the fraction inside scatters more than a
+    # binomial; 88 % is well below 95 % for a consistent filter and far above an inconsistent one
+    assert inside >= 0.88, inside
+    assert inside_nis >= 0.88, inside_nis
+    # pooled over epochs: the mean NEES stays within ±4 % of 22 (a mis-scaled filter moves it far more)
+    assert abs(ne.mean() / 22.0 - 1.0) < 0.04
+    assert abs(nis.mean() / 4.0 - 1.0) < 0.04
+    assert n_ep == draws.truth_state.shape[1]
+
+
+def test_filter_inconsistency_is_detected(draws):
+    """The same test fails for a filter whose GPS σ is 3× too small (the check can fail)."""
+    wrong = ig.true_noise(_spec())
+    wrong = wrong._replace(gps_sigma_ned_m=wrong.gps_sigma_ned_m / 3.0)
+    sub = jax.tree.map(lambda a: a[:40], draws._replace(t_s=jnp.broadcast_to(draws.t_s, (N_DRAWS,) + draws.t_s.shape)))
+    res = jax.jit(jax.vmap(lambda d: ig.run_ins_gps_filter(d, wrong)))(sub)
+    assert float(jnp.mean(res.nis)) > 3.0 * 4.0
+
+
+def test_corrected_position_far_better_than_free_ins_and_below_gps_noise(draws, filtered):
+    err = np.asarray(draws.truth_state[:, 10:, :3] - filtered.x[:, 10:, :3])
+    rms = np.sqrt(np.mean(err**2, axis=(0, 1)))
+    free = np.sqrt(np.mean(np.asarray(draws.truth_state[:, 10:, :3]) ** 2, axis=(0, 1)))
+    assert np.all(rms < 0.6 * np.asarray(_spec().gps_sigma_ned_m)), rms
+    assert np.all(rms < 0.05 * free), (rms, free)
+    # the filter's own σ predicts the RMS (consistency per component, 200 draws: ±10 %)
+    sd = np.sqrt(np.mean(np.diagonal(np.asarray(filtered.P[:, 10:]), axis1=2, axis2=3)[..., :3], axis=(0, 1)))
+    np.testing.assert_allclose(rms, sd, rtol=0.1)
+
+
+def test_chi2_bounds_match_scipy():
+    for dof, n in ((4 * 200, 200), (22 * 200, 200), (60, 1)):
+        lo, hi = ig.chi2_bounds(dof, n)
+        np.testing.assert_allclose([lo * n, hi * n], stats.chi2.ppf([0.025, 0.975], dof), rtol=2e-3)
+    with pytest.raises(ValueError, match="confidence"):
+        ig.chi2_bounds(10, 1, confidence=1.5)
+
+
+def test_bad_inputs_are_named(draws):
+    d = _one(draws)
+    noise = ig.true_noise(_spec())
+    with pytest.raises(ValueError, match="gps_sigma_ned_m"):
+        ig.run_ins_gps_filter(d, noise._replace(gps_sigma_ned_m=jnp.array([-1.0, 1.0, 1.0])))
+    with pytest.raises(ValueError, match="form"):
+        ig.run_ins_gps_filter(d, noise, form="ukf")
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        ig.run_ins_gps_filter(d, noise, checkpoint_every=7)
+    with pytest.raises(ValueError, match="vmap over draws"):
+        ig.run_ins_gps_filter(draws, noise)
+
+
+def test_same_ins_errors_as_the_ins_monte_carlo(traj, draws):
+    """Sub-keys 0–2 are those of run_ins_draws: the free INS errors agree to round-off."""
+    from jaxnav.nav.ins_montecarlo import run_ins_draws
+
+    r = run_ins_draws(traj, _spec().ins, jax.random.key(11), 2, decimate=PER_EPOCH)
+    np.testing.assert_allclose(r.errors.pos_ned_m, draws.truth_state[:2, :, 0:3], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.errors.psi_rad, draws.truth_state[:2, :, 6:9], rtol=0, atol=1e-15)
+
+
+def test_rms_vs_the_filters_gps_sigma_is_smallest_at_the_true_sigma(draws):
+    """The sensitivity curve of the thesis' fusion example: RMS of the corrected position against the σ the
+    filter assumes for DGPS (truth 2, 2, 3 m). The true σ gives the smallest RMS (the MMSE filter), and the plot
+    shows the curve."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from jaxnav import plots
+
+    sub = jax.tree.map(lambda a: a[:60], draws._replace(t_s=None))
+    t = draws.t_s
+    true = ig.true_noise(_spec())
+    scales = np.array([0.25, 0.5, 1.0, 2.0, 4.0])
+
+    @jax.jit
+    def rms(scale):
+        nz = true._replace(gps_sigma_ned_m=true.gps_sigma_ned_m * scale)
+        r = jax.vmap(lambda d: ig.run_ins_gps_filter(d._replace(t_s=t), nz))(sub)
+        e = sub.truth_state[:, 10:, :3] - r.x[:, 10:, :3]
+        return jnp.sqrt(jnp.mean(jnp.sum(e * e, axis=-1)))
+
+    curve = np.array([float(rms(_f(s))) for s in scales])
+    assert np.argmin(curve) == 2, curve
+    assert curve[0] > 1.05 * curve[2] and curve[-1] > 1.05 * curve[2]
+    fig = plots.plot_rms_vs_sigma(scales * 2.0, curve, xlabel="assumed DGPS σ_N [m]", ylabel="corrected position RMS [m]")
+    ax = fig.axes[0]
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), curve)
+    assert ax.get_xlabel() == "assumed DGPS σ_N [m]"

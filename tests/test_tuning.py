@@ -1,0 +1,150 @@
+"""Noise tuning and error budgets: gradients against finite differences, recovery of known noise levels."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxnav import tuning
+from jaxnav.estimation import ins_gps as ig
+from jaxnav.nav import baro, imu
+from jaxnav.nav import trajectory as tj
+from jaxnav.nav.ins_montecarlo import InsDrawSpec
+
+DT_IMU = 0.05
+PER_EPOCH = 20
+FIELDS = ("accel_noise_mps2_rthz", "gyro_noise_radps_rthz", "gps_sigma_ned_m", "baro_sigma_m", "p0_sigma")
+
+
+def _f(x):
+    return jnp.asarray(x, jnp.float64)
+
+
+def _spec():
+    ms = imu.MeanStd
+    z3 = np.zeros(3)
+    s = imu.PRESETS["tactical"]._replace(
+        accel_misalignment_rad=ms(z3, z3), gyro_misalignment_rad=ms(z3, z3),
+        accel_gm_std_mps2=z3, gyro_gm_std_radps=z3,
+        gyro_bias_radps=ms(z3, np.full(3, 3.0 * imu.DEG_PER_HOUR_TO_RADPS)),
+        accel_noise_density_mps2_rthz=np.full(3, 300.0 * imu.UG_TO_MPS2),
+    )
+    zero = ms(_f(0.0), _f(0.0))
+    return ig.FusionSpec(
+        InsDrawSpec(jax.tree.map(_f, s), _f([5.0, 5.0, 5.0]), _f([0.1, 0.1, 0.1]), _f([5e-4, 5e-4, 2e-3])),
+        baro.BaroErrorSpec(zero, zero, ms(_f(0.0), _f(10.0)), _f(1.0)),
+        _f([2.0, 2.0, 3.0]),
+    )
+
+
+@pytest.fixture(scope="module")
+def traj():
+    start = tj.KinematicState(*(_f(x) for x in (0.6, 0.3, 1000.0, 200.0, 0.3, 0.0, 0.0)))
+    segs = tj.straight(20.0) + tj.level_turn(0.06, 200.0, 40.0) + tj.climb(0.05, 30.0) + tj.straight(30.0)
+    return jax.jit(lambda s: tj.generate(s, segs, DT_IMU))(start)
+
+
+@pytest.fixture(scope="module")
+def problems(traj):
+    spec = _spec()
+    train = tuning.prepare(ig.simulate_fusion_draws(traj, spec, jax.random.key(1), 48, PER_EPOCH))
+    test = tuning.prepare(ig.simulate_fusion_draws(traj, spec, jax.random.key(2), 48, PER_EPOCH))
+    return train, test
+
+
+def test_unconstrained_round_trip_and_errors():
+    true = ig.true_noise(_spec())
+    th = tuning.to_unconstrained(true, FIELDS)
+    back = tuning.from_unconstrained(th, true)
+    for f in ig.FilterNoise._fields:
+        np.testing.assert_allclose(getattr(back, f), getattr(true, f), rtol=1e-15)
+    with pytest.raises(ValueError, match="fields"):
+        tuning.to_unconstrained(true, ("gps_sigma",))
+    with pytest.raises(ValueError, match="baro_bias_walk_mps_rthz must be > 0"):
+        tuning.to_unconstrained(true, ("baro_bias_walk_mps_rthz",))  # zero in the true model
+
+
+@pytest.mark.parametrize("loss", [tuning.truth_loss, tuning.nll_loss])
+def test_loss_gradients_equal_central_differences(problems, loss):
+    train, _ = problems
+    small = tuning._take(train, jnp.arange(4))
+    base = tuning.scale_noise(ig.true_noise(_spec()), {"gps_sigma_ned_m": 1.7, "accel_noise_mps2_rthz": 0.5})
+    th = tuning.to_unconstrained(base, ("gps_sigma_ned_m", "accel_noise_mps2_rthz", "baro_sigma_m"))
+    g = jax.jit(jax.grad(loss))(th, base, small)
+    f = jax.jit(loss)
+    h = 1e-5
+    for name in th:
+        for i in range(th[name].size):
+            e = jnp.zeros_like(th[name]).reshape(-1).at[i].set(h).reshape(th[name].shape)
+            up = dict(th, **{name: th[name] + e})
+            dn = dict(th, **{name: th[name] - e})
+            fd = (f(up, base, small) - f(dn, base, small)) / (2 * h)
+            np.testing.assert_allclose(np.asarray(g[name]).reshape(-1)[i], fd, rtol=1e-5, atol=1e-9)
+
+
+def test_nll_tuning_recovers_R_and_the_true_filters_rms(problems):
+    """From ×10 / ×0.1 wrong starts: the NLL fit recovers the DGPS σ within 10 % and brings the held-out RMS
+    from > 1.5× to < 1.25× the true filter's (48 training draws of 120 epochs, 60 iterations). The accelerometer
+    and gyro noise densities are only weakly identifiable from 1 Hz, 2 m DGPS innovations, so the RMS does not
+    get to the true filter's within a few per cent here (the full-size figures are in benchmarks/RESULTS.md)."""
+    train, test = problems
+    true = ig.true_noise(_spec())
+    wrong = tuning.scale_noise(true, dict(zip(FIELDS, (10.0, 0.1, 10.0, 0.1, 10.0))))
+    r = tuning.tune("nll", wrong, train, fields=FIELDS, n_iter=60, batch_size=16)
+    assert r.loss_history[-1] < r.loss_history[0]
+    np.testing.assert_allclose(r.noise.gps_sigma_ned_m, true.gps_sigma_ned_m, rtol=0.10)
+    rms_true = np.linalg.norm(tuning.corrected_rms(true, test))
+    rms_wrong = np.linalg.norm(tuning.corrected_rms(wrong, test))
+    rms = np.linalg.norm(tuning.corrected_rms(r.noise, test))
+    assert rms_wrong > 1.5 * rms_true  # the start is genuinely bad
+    assert rms < 1.25 * rms_true, (rms, rms_true)
+
+
+def test_truth_tuning_reaches_the_true_filters_rms(problems):
+    train, test = problems
+    true = ig.true_noise(_spec())
+    wrong = tuning.scale_noise(true, dict(zip(FIELDS, (10.0, 0.1, 10.0, 0.1, 10.0))))
+    r = tuning.tune("truth", wrong, train, fields=FIELDS, n_iter=60, batch_size=16)
+    rms_true = np.linalg.norm(tuning.corrected_rms(true, test))
+    rms = np.linalg.norm(tuning.corrected_rms(r.noise, test))
+    assert r.loss_history[-1] < 0.5 * r.loss_history[0]
+    assert rms < 1.15 * rms_true, (rms, rms_true)
+
+
+def test_tune_rejects_bad_arguments(problems):
+    train, _ = problems
+    true = ig.true_noise(_spec())
+    with pytest.raises(ValueError, match="loss"):
+        tuning.tune("mse", true, train, fields=FIELDS)
+    with pytest.raises(ValueError, match="batch_size"):
+        tuning.tune("nll", true, train, fields=FIELDS, batch_size=1000)
+
+
+@pytest.fixture(scope="module")
+def short():
+    start = tj.KinematicState(*(_f(x) for x in (0.6, 0.3, 1000.0, 200.0, 0.3, 0.0, 0.0)))
+    return jax.jit(lambda s: tj.generate(s, tj.straight(10.0) + tj.level_turn(0.06, 200.0, 30.0), DT_IMU))(start)
+
+
+@pytest.mark.parametrize("corrected", [False, True])
+def test_error_budget_equals_common_random_number_differences(short, corrected):
+    """∂RMS/∂λ_g by forward AD against central differences of the same Monte Carlo estimator (same keys)."""
+    spec = _spec()
+    groups = ("gyro_bias", "accel_noise", "initial_attitude", "gps_noise")
+    key = jax.random.key(5)
+    noise = ig.true_noise(spec)
+    rms, jac = tuning.error_budget(short, spec, noise, key, 8, PER_EPOCH, groups=groups, corrected=corrected)
+    h = 1e-4
+    for j, g in enumerate(groups):
+        up = tuning._scaled_spec(spec, jnp.ones(len(groups)).at[j].add(h), groups)
+        dn = tuning._scaled_spec(spec, jnp.ones(len(groups)).at[j].add(-h), groups)
+        # same groups: the compiled program is reused, only the spec values change
+        r_up, _ = tuning.error_budget(short, up, noise, key, 8, PER_EPOCH, groups=groups, corrected=corrected)
+        r_dn, _ = tuning.error_budget(short, dn, noise, key, 8, PER_EPOCH, groups=groups, corrected=corrected)
+        fd = (r_up - r_dn) / (2 * h)
+        # truncation O(h²) ~ 1e-8; round-off of the filter (~1e-10 relative) over h gives ~1e-6 · RMS
+        np.testing.assert_allclose(jac[g], fd, rtol=1e-4, atol=1e-5 * rms)
+    if not corrected:
+        assert jac["gps_noise"] == 0.0  # the free INS does not see the GPS
+    with pytest.raises(ValueError, match="groups"):
+        tuning.error_budget(short, spec, noise, key, 8, PER_EPOCH, groups=("magnetometer",))
