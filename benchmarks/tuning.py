@@ -8,7 +8,10 @@ of 16 draws for (a) the truth-based loss and (b) the innovation NLL. The
 baseline is the filter with the true noise parameters on the same held-out
 draws. Prints one JSON line per measurement.
 
-    python benchmarks/tuning.py [--iters 100] [--batch 16] [--train 256] [--test 128] [--time 600]
+Then the same two losses by full-batch L-BFGS (``--lbfgs-iters`` iterations
+over all training draws).
+
+    python benchmarks/tuning.py [--iters 100] [--batch 16] [--lbfgs-iters 25] [--checkpoint 24] [--train 256] [--test 128] [--time 600]
 """
 
 import argparse
@@ -35,6 +38,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--iters", type=int, default=100)
     ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lbfgs-iters", type=int, default=25)
+    ap.add_argument("--checkpoint", type=int, default=24, help="remat block (epochs) of the L-BFGS runs")
     ap.add_argument("--train", type=int, default=256)
     ap.add_argument("--test", type=int, default=128)
     ap.add_argument("--time", type=float, default=600.0)
@@ -54,10 +59,15 @@ def main():
     rms_true = float(np.linalg.norm(tuning.corrected_rms(true, p_test)))
     rms_wrong = float(np.linalg.norm(tuning.corrected_rms(wrong, p_test)))
     emit(what="baseline", heldout_rms_true_m=rms_true, heldout_rms_wrong_start_m=rms_wrong)
-    for loss in ("truth", "nll"):
-        r = tuning.tune(loss, wrong, p_train, fields=FIELDS, n_iter=a.iters, batch_size=a.batch)
+    runs = [(loss, "adam", a.iters, a.batch) for loss in ("truth", "nll")]
+    runs += [(loss, "lbfgs", a.lbfgs_iters, None) for loss in ("truth", "nll")]
+    for loss, method, iters, batch in runs:
+        # the line search keeps several full-batch evaluations alive: rematerialise the scan in blocks
+        ck = a.checkpoint if method == "lbfgs" else None
+        r = tuning.tune(loss, wrong, p_train, fields=FIELDS, n_iter=iters, batch_size=batch, method=method,
+                        checkpoint_every=ck)
         rms = float(np.linalg.norm(tuning.corrected_rms(r.noise, p_test)))
-        emit(what=f"tune_{loss}", iterations=a.iters, batch=a.batch, wall_s=round(r.wall_s, 2),
+        emit(what=f"tune_{loss}_{method}", iterations=iters, batch=batch or a.train, wall_s=round(r.wall_s, 2),
              compile_s=round(r.compile_s, 2), heldout_rms_m=rms, ratio_to_true=rms / rms_true,
              gps_sigma_ratio=(np.asarray(r.noise.gps_sigma_ned_m) / np.asarray(true.gps_sigma_ned_m)).round(4).tolist(),
              baro_sigma_ratio=round(float(r.noise.baro_sigma_m / true.baro_sigma_m), 4),

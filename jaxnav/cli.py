@@ -7,19 +7,48 @@ Commands:
     demo    the end-to-end demonstration of what jaxnav does today: the
             integrators on a classic orbit, the WGS-84 earth and standard
             atmosphere, a vmapped batch of open-loop F-16 flights from a
-            trimmed state, and an INS Monte Carlo error study checked against
-            the linear covariance. Prints results and writes plots to ``--out``.
+            trimmed state, an INS Monte Carlo error study checked against
+            the linear covariance, and a closed-loop Monte Carlo study of the
+            shipped scenario ``simple_ins`` over the Jacksboro terrain with the
+            map, error, RMS and altitude plots of its flights. Prints results
+            and writes plots to ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
 
+#: IMU error choices of the demo's closed-loop study: a preset of :data:`jaxnav.nav.imu.PRESETS`
+#: drawn per draw, or "scenario" for the shipped scenario's own (deterministic) thesis errors.
+DEMO_MC_IMU = ("tactical", "navigation", "consumer", "scenario")
+_DEMO_FLIGHT_DECIMATE = 50  # major steps per logged row of the plotted flight (0.5 s at T = 0.01 s)
 
-def _demo(out_dir: str, batch: int, seconds: float, ins_draws: int) -> int:
+
+def _one_cpu_device_per_core() -> None:
+    """Give JAX one virtual CPU device per core, so that Monte Carlo draws run on every core.
+
+    Only possible before JAX starts its backends; a device count set
+    already (``jax_num_cpu_devices``) is kept.
+    """
+    import jax
+
+    try:
+        from jax._src import xla_bridge  # no public query for "backends started" exists
+
+        if not xla_bridge.backends_are_initialized() and int(jax.config.jax_num_cpu_devices) < 1:
+            jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    except Exception:  # noqa: BLE001 — an already started backend keeps its devices
+        pass
+
+
+def _demo(out_dir: str, batch: int, seconds: float, ins_draws: int, mc_draws: int = 64,
+          mc_time_s: float = 300.0, mc_imu: str = "tactical") -> int:
+    """``python -m jaxnav demo``: steps 1–5 of the demonstration (module docs); returns the exit status 0."""
+    _one_cpu_device_per_core()
     import matplotlib
 
     matplotlib.use("Agg")  # the CLI writes files; it never opens windows
@@ -127,6 +156,9 @@ def _demo(out_dir: str, batch: int, seconds: float, ins_draws: int) -> int:
 
     # 4. INS Monte Carlo against the linear covariance analysis.
     _demo_ins(out_dir, ins_draws)
+
+    # 5. Closed-loop Monte Carlo study of a shipped scenario, and the plots of one of its flights.
+    _demo_study(out_dir, mc_draws, mc_time_s, mc_imu)
     return 0
 
 
@@ -186,6 +218,136 @@ def _demo_ins(out_dir: str, n_draws: int) -> None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     print(f"\nwrote {path}")
+
+
+def _demo_scenario(mc_imu: str = "tactical"):
+    """The demo's closed-loop scenario: the shipped ``simple_ins`` with its IMU errors set by ``mc_imu``.
+
+    The shipped scenario carries the thesis' validation errors (IMU preset
+    "thesis": fixed biases and scale factor, no noise, zero initial INS
+    errors), so every Monte Carlo draw of it flies with the same errors and
+    the study's spread is zero. With ``mc_imu`` one of "tactical",
+    "navigation", "consumer" the IMU errors become that preset of
+    :data:`jaxnav.nav.imu.PRESETS` (turn-on biases, scale factors and
+    misalignments drawn per draw, white noise and Gauss–Markov drift) and the
+    scenario is renamed ``simple_ins_<preset>_imu``; route, terrain, aircraft,
+    GCAS, solver, subsystems and seed stay those of ``simple_ins``.
+
+    Args:
+        mc_imu: one of :data:`DEMO_MC_IMU`; "scenario" returns ``simple_ins`` unchanged.
+
+    Returns:
+        the validated :class:`jaxnav.scenario.Scenario`.
+
+    Raises:
+        ValueError: for an ``mc_imu`` outside :data:`DEMO_MC_IMU`.
+    """
+    from jaxnav import scenario as scenario_mod
+
+    if mc_imu not in DEMO_MC_IMU:
+        raise ValueError(f"mc_imu must be one of {DEMO_MC_IMU}, got {mc_imu!r}")
+    sc = scenario_mod.load_example("simple_ins")
+    if mc_imu == "scenario":
+        return sc
+    d = scenario_mod.scenario_to_dict(sc)
+    d["name"] = f"{sc.name}_{mc_imu}_imu"
+    d["sensors"]["imu"] = {"preset": mc_imu}
+    return scenario_mod.scenario_from_dict(d)
+
+
+def _demo_study(out_dir: str, n_draws: int, max_time_s: float, mc_imu: str) -> None:
+    """Step 5: a Monte Carlo study of ``simple_ins`` over the Jacksboro terrain, then the plots of draw 0.
+
+    :func:`jaxnav.montecarlo.run_study` flies ``n_draws`` closed-loop draws
+    (thesis App. B §4.2 batchsim) of :func:`_demo_scenario` for
+    ``max_time_s`` into ``<out_dir>/simple_ins_mc/``, logged every second
+    (100 major steps of T = 0.01 s), spread over D = min(local devices,
+    max(1, ⌊n_draws / 8⌋)) devices (each compiles its own program, so a
+    device is used from 8 draws on) with min(64, ⌈n_draws / D⌉) draws per
+    compiled call. Draw 0 is flown
+    again by :func:`jaxnav.sim.run` (same key ``key(seed)``, same draw index,
+    hence the same errors) and logged every 0.5 s for the plots; the
+    preliminary flight path (thesis §5.1) of the route comes from
+    :func:`jaxnav.planning.plan_route`. Writes ``demo_map.png``,
+    ``demo_errors.png``, ``demo_mc_rms.png`` and ``demo_altitude.png``.
+
+    Args:
+        out_dir: the demo's output folder (exists).
+        n_draws: number of draws N ≥ 1.
+        max_time_s: flight time per draw [s], ≥ 1 (the study logs once a second).
+        mc_imu: IMU errors, one of :data:`DEMO_MC_IMU` (see :func:`_demo_scenario`).
+
+    Raises:
+        SystemExit: when the study folder holds a study made with other arguments.
+    """
+    import textwrap
+
+    import jax
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from jaxnav import montecarlo, planning, plots, sim
+
+    sc = _demo_scenario(mc_imu)
+    grid = sc.terrain_grid()
+    imu_txt = ("the scenario's own IMU errors (thesis preset: deterministic, so every draw is the same)"
+               if mc_imu == "scenario" else f"{mc_imu}-grade IMU errors drawn per draw (the shipped thesis preset "
+               "is deterministic)")  # fmt: skip
+    print(f"\n[5] Monte Carlo study of the shipped scenario simple_ins on the {grid.name.capitalize()} terrain:"
+          f"\n    {n_draws} closed-loop draws of {max_time_s:g} s (F-16, autopilot, GCAS, true INS, supervisor,"
+          f"\n    external INS at T = {sc.simulation.major_step_s:g} s), {imu_txt}")  # fmt: skip
+    study_dir = os.path.join(out_dir, "simple_ins_mc")
+    devices = jax.local_devices()
+    n_dev = max(1, min(len(devices), n_draws // 8))  # a device compiles its own program: worth it from 8 draws
+    lanes = min(montecarlo.DEFAULT_LANES, -(-n_draws // n_dev))
+    t0 = time.perf_counter()
+    try:
+        res = montecarlo.run_study(sc, n_draws, study_dir, max_time_s=max_time_s, decimate=100, lanes=lanes,
+                                   devices=devices[:n_dev])  # fmt: skip
+    except ValueError as exc:
+        raise SystemExit(f"demo: {exc}") from None
+    t_study = time.perf_counter() - t0
+    print(textwrap.indent(res.summary(), "    "))
+    print(f"    {n_draws} draws in {t_study:.1f} s (compile included) on {n_dev} {devices[0].platform} device(s),"
+          f" draws per compiled call {lanes}; wrote {os.path.join(study_dir, 'result.npz')}")  # fmt: skip
+
+    # Draw 0 again, logged densely, for the flight plots.
+    t_end = float(res.time_s[-1])
+    t0 = time.perf_counter()
+    flight = sim.run(sc, max_time_s=t_end, decimate=_DEMO_FLIGHT_DECIMATE, draw_index=0)
+    log = jax.device_get(flight.log)
+    h = flight.health
+    t_flight = time.perf_counter() - t0
+    horiz = np.hypot(log.ins_pos_err_ned_m[:, 0], log.ins_pos_err_ned_m[:, 1])
+    print(f"    draw 0 flown again for the plots ({t_flight:.1f} s, compile included): crashed={bool(h.crashed)},"
+          f" waypoint index {int(log.wp_index[-1])} of {len(sc.route)} at {t_end:g} s; horizontal INS error"
+          f" {horiz[-1]:.2f} m (in the study: {float(res.final[montecarlo.HORIZONTAL][0]):.2f} m)")  # fmt: skip
+
+    ini = sc.initial
+    start = dict(lat_deg=ini.lat_deg, lon_deg=ini.lon_deg, alt_m=ini.alt_m, heading_deg=ini.yaw_deg,
+                 airspeed_mps=float(np.linalg.norm(np.asarray(ini.vel_body_mps, dtype=np.float64))))  # fmt: skip
+    path, report = planning.plan_route(sc.route_pytree(), start, grid, guidance_params=sc.guidance_params())
+    print(textwrap.indent(str(report), "    "))
+    crashes = [report.crash] if report.crash is not None and report.crash.time_s <= t_end else []
+    stretches = [w for w in report.clearance_warnings if w.start_time_s <= t_end]
+
+    def save(fig, name):
+        p = os.path.join(out_dir, name)
+        fig.savefig(p, dpi=110)
+        print(f"wrote {p}")
+
+    save(plots.plot_map(grid, log, planned=path, waypoints=sc.route_pytree(), estimated="ins",
+                        title=f"{sc.name}: draw 0, first {t_end:g} s, over {grid.name}"), "demo_map.png")  # fmt: skip
+    save(plots.plot_nav_errors(log, title=f"{sc.name}: external INS errors of draw 0"), "demo_errors.png")
+    fig = Figure(figsize=(9.0, 11.0), layout="constrained")
+    top, bottom = fig.subfigures(2, 1, height_ratios=[1.0, 2.6])
+    plots.plot_mc_rms(res, montecarlo.HORIZONTAL, fig=top, title="horizontal position error √(δN² + δE²)")
+    plots.plot_mc_rms(res, "ins_pos_err_ned_m", fig=bottom, title="position error north / east / down")
+    fig.suptitle(f"{sc.name}: external INS error, {res.n_used} of {res.n_draws} Monte Carlo draws")
+    save(fig, "demo_mc_rms.png")
+    save(plots.plot_altitude(log, crashes + stretches, clearance_warning_m=report.clearance_warning_m,
+                             title=f"{sc.name}: draw 0 altitude and ground, preliminary-path warnings "
+                             f"up to {t_end:g} s: {len(crashes) + len(stretches)}"), "demo_altitude.png")  # fmt: skip
 
 
 def _run_scenario(scenario_arg: str, max_time_s: float | None, decimate: int, out: str | None,
@@ -299,6 +461,13 @@ def main(argv: list[str] | None = None) -> int:
     p_demo.add_argument("--batch", type=int, default=1024, help="number of vmapped F-16 flights (default 1024)")
     p_demo.add_argument("--seconds", type=float, default=60.0, help="flight time in seconds (default 60)")
     p_demo.add_argument("--ins-draws", type=int, default=500, help="INS Monte Carlo draws (default 500)")
+    p_demo.add_argument("--mc-draws", type=int, default=64,
+                        help="closed-loop Monte Carlo draws of simple_ins (default 64)")
+    p_demo.add_argument("--mc-time", type=float, default=300.0,
+                        help="closed-loop flight time per draw in s (default 300)")
+    p_demo.add_argument("--mc-imu", choices=DEMO_MC_IMU, default="tactical",
+                        help="IMU errors of the closed-loop study: a preset drawn per draw, or 'scenario' for "
+                        "simple_ins' own deterministic ones (default tactical)")
     p_run = sub.add_parser("run", help="one closed-loop flight of a scenario (TOML file or shipped example name)")
     p_run.add_argument("scenario", help="path to a scenario .toml, or a shipped example (e.g. simple_ins)")
     p_run.add_argument("--max-time", type=float, default=None,
@@ -352,7 +521,12 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--seconds must be > 0, got {args.seconds}")
         if args.ins_draws < 1:
             parser.error(f"--ins-draws must be >= 1, got {args.ins_draws}")
-        return _demo(args.out, args.batch, args.seconds, args.ins_draws)
+        if args.mc_draws < 1:
+            parser.error(f"--mc-draws must be >= 1, got {args.mc_draws}")
+        if not (math.isfinite(args.mc_time) and args.mc_time >= 1.0):
+            parser.error(f"--mc-time must be a finite number of seconds >= 1 (the study logs once a second), "
+                         f"got {args.mc_time}")
+        return _demo(args.out, args.batch, args.seconds, args.ins_draws, args.mc_draws, args.mc_time, args.mc_imu)
     return 2
 
 

@@ -90,7 +90,8 @@ class TuneResult(NamedTuple):
     Attributes:
         noise: the tuned :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
         theta: the tuned unconstrained parameters (field → ln σ).
-        loss_history: (n_iter,) mini-batch loss at each iteration (before its step).
+        loss_history: (n_iter,) loss at each iteration before its step (mini-batch
+            loss for Adam; full-batch for L-BFGS, shorter if it stopped early).
         wall_s: wall time of the iterations [s] (compilation excluded).
         compile_s: time of the first (compiling) iteration [s].
     """
@@ -251,16 +252,28 @@ def _take(problem: TuningProblem, idx) -> TuningProblem:
 
 
 def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *, fields: Sequence[str],
-         n_iter: int = 100, batch_size: int | None = None, optimizer: optax.GradientTransformation | None = None,
-         seed: int = 0, checkpoint_every: int | None = None) -> TuneResult:
+         n_iter: int = 100, batch_size: int | None = None, method: str = "adam",
+         optimizer: optax.GradientTransformation | None = None, seed: int = 0,
+         checkpoint_every: int | None = None) -> TuneResult:
     """Fit the tuned fields of the filter's noise parameters by gradient descent (optax).
 
-    Each iteration evaluates ``loss`` and its gradient on a mini-batch of
-    ``batch_size`` draws (all draws when None; the batches cycle through a
-    random permutation of the draws, reshuffled each pass) and applies one
-    optimiser step to θ = ln σ. The default optimiser is Adam (Kingma & Ba,
-    2015) with a learning rate decaying exponentially from 0.3 to 0.009
-    over ``n_iter`` (lr_k = 0.3 · 0.03^(k/n_iter)).
+    ``method="adam"``: each iteration evaluates ``loss`` and its gradient on a
+    mini-batch of ``batch_size`` draws (all draws when None; the batches cycle
+    through a random permutation of the draws, reshuffled each pass) and
+    applies one optimiser step to θ = ln σ. The default optimiser is Adam
+    (Kingma & Ba, 2015) with a learning rate decaying exponentially from 0.3
+    to 0.009 over ``n_iter`` (lr_k = 0.3 · 0.03^(k/n_iter)). Cheap per
+    iteration; the mini-batch noise limits how far weakly identifiable
+    parameters are moved.
+
+    ``method="lbfgs"``: full-batch L-BFGS (two-loop recursion with memory 10,
+    initial scaling γ = sᵀy / yᵀy; Nocedal & Wright, *Numerical Optimization*,
+    2nd ed., Alg. 7.4) with a backtracking Armijo line search (Alg. 3.1,
+    c₁ = 1e-4, halving, at most 30 trials); each iteration is one jitted
+    value-and-gradient plus the trials, so memory stays that of one
+    full-batch gradient. ``batch_size`` must be None and ``optimizer`` is
+    ignored. It converges in tens of iterations; the history holds the loss
+    at the start of each iteration.
 
     Args:
         loss: ``"truth"`` (:func:`truth_loss`), ``"nll"`` (:func:`nll_loss`) or a
@@ -271,7 +284,8 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
         fields: names of the tuned fields.
         n_iter: iterations (≥ 1).
         batch_size: draws per iteration (1 … D), or None for all.
-        optimizer: an ``optax.GradientTransformation`` (default above).
+        method: ``"adam"`` or ``"lbfgs"``.
+        optimizer: an ``optax.GradientTransformation`` replacing Adam (``"adam"`` only).
         seed: seed of the batch permutation.
         checkpoint_every: remat block length for the filter scan (divides N).
 
@@ -287,26 +301,34 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
         loss_fn = loss
     else:
         raise ValueError(f"tune: loss must be 'truth', 'nll' or a callable, got {type(loss).__name__}")
+    if method not in ("adam", "lbfgs"):
+        raise ValueError(f"tune: method must be 'adam' or 'lbfgs', got {method!r}")
     if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 1:
         raise ValueError(f"tune: n_iter must be an int >= 1, got {n_iter!r}")
     D = problem.n_draws
+    if method == "lbfgs" and batch_size is not None:
+        raise ValueError(f"tune: method='lbfgs' needs the full batch (batch_size=None), got batch_size={batch_size!r}")
     B = D if batch_size is None else batch_size
     if isinstance(B, bool) or not isinstance(B, int) or not 1 <= B <= D:
         raise ValueError(f"tune: batch_size must be None or an int in [1, {D}], got {batch_size!r}")
+    theta = to_unconstrained(noise0, fields)
+    base = noise0
     if optimizer is None:
         def schedule(count):
             return 0.3 * 0.03 ** (jnp.asarray(count).astype(_F) / float(n_iter))
 
         optimizer = optax.adam(schedule)
-    theta = to_unconstrained(noise0, fields)
-    base = noise0
-    opt_state = optimizer.init(theta)
+    # optax mixes its int32 step counters with floats; allow that even under strict promotion
+    with jax.numpy_dtype_promotion("standard"):
+        opt_state = optimizer.init(theta)
+
+    if method == "lbfgs":
+        return _lbfgs(loss_fn, theta, base, problem, n_iter, checkpoint_every)
 
     @jax.jit
     def step(theta, opt_state, idx):
         sub = _take(problem, idx)
         value, grad = jax.value_and_grad(loss_fn)(theta, base, sub, checkpoint_every)
-        # optax mixes its int32 step counter with floats; allow that even under strict promotion
         with jax.numpy_dtype_promotion("standard"):
             updates, opt_state = optimizer.update(grad, opt_state, theta)
             theta = optax.apply_updates(theta, updates)
@@ -317,6 +339,7 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     pos = 0
     history = np.empty(n_iter)
     t_start = time.perf_counter()
+    t_iter = t_start
     compile_s = 0.0
     for it in range(n_iter):
         if pos + B > D:
@@ -330,6 +353,77 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
             compile_s = time.perf_counter() - t_start
             t_iter = time.perf_counter()
     wall = time.perf_counter() - t_iter if n_iter > 1 else 0.0
+    return TuneResult(from_unconstrained(theta, base), theta, history, wall, compile_s)
+
+
+def _lbfgs(loss_fn, theta0: dict, base, problem, n_iter: int, checkpoint_every, memory: int = 10) -> TuneResult:
+    """Full-batch L-BFGS with backtracking (see :func:`tune`); parameters flattened to one vector."""
+    leaves, treedef = jax.tree.flatten(theta0)
+    shapes = [np.shape(x) for x in leaves]
+    sizes = [int(np.prod(sh)) for sh in shapes]
+
+    def unflat(v):
+        parts, i = [], 0
+        for sh, n in zip(shapes, sizes):
+            parts.append(jnp.asarray(v[i:i + n].reshape(sh), _F))
+            i += n
+        return jax.tree.unflatten(treedef, parts)
+
+    def flat(tree):
+        return np.concatenate([np.ravel(np.asarray(x)) for x in jax.tree.leaves(tree)])
+
+    vg = jax.jit(jax.value_and_grad(lambda th: loss_fn(th, base, problem, checkpoint_every)))
+    val = jax.jit(lambda th: loss_fn(th, base, problem, checkpoint_every))
+    t_start = time.perf_counter()
+    x = flat(theta0)
+    f, g = vg(unflat(x))
+    f, g = float(f), flat(g)
+    compile_s = time.perf_counter() - t_start
+    t_iter = time.perf_counter()
+    S, Y = [], []
+    history = []
+    for _ in range(n_iter):
+        history.append(f)
+        # two-loop recursion: d = −H g
+        q = g.copy()
+        alphas = []
+        for s_i, y_i in reversed(list(zip(S, Y))):
+            a_i = (s_i @ q) / (y_i @ s_i)
+            alphas.append(a_i)
+            q -= a_i * y_i
+        gamma = (S[-1] @ Y[-1]) / (Y[-1] @ Y[-1]) if S else 1.0 / max(np.linalg.norm(g), 1e-12)
+        r = gamma * q
+        for (s_i, y_i), a_i in zip(zip(S, Y), reversed(alphas)):
+            b_i = (y_i @ r) / (y_i @ s_i)
+            r += (a_i - b_i) * s_i
+        d = -r
+        slope = g @ d
+        if not slope < 0.0:  # not a descent direction: restart from steepest descent
+            S, Y = [], []
+            d = -g / max(np.linalg.norm(g), 1e-12)
+            slope = g @ d
+        step = 1.0
+        for _ in range(30):
+            f_new = float(val(unflat(x + step * d)))
+            if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope:
+                break
+            step *= 0.5
+        else:
+            break  # no decrease found: converged to round-off
+        x_new = x + step * d
+        f_new, g_new = vg(unflat(x_new))
+        f_new, g_new = float(f_new), flat(g_new)
+        s_k, y_k = x_new - x, g_new - g
+        if s_k @ y_k > 1e-12 * np.linalg.norm(s_k) * np.linalg.norm(y_k):
+            S.append(s_k)
+            Y.append(y_k)
+            if len(S) > memory:
+                S.pop(0)
+                Y.pop(0)
+        x, f, g = x_new, f_new, g_new
+    history = np.asarray(history)
+    theta = unflat(x)
+    wall = time.perf_counter() - t_iter
     return TuneResult(from_unconstrained(theta, base), theta, history, wall, compile_s)
 
 

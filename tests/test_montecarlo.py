@@ -109,10 +109,16 @@ def _write_scenario(tmp_path):
     return str(path)
 
 
-def test_four_devices_and_two_processes_give_the_same_bits(tmp_path, reference):
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    """One persistent compilation cache for the subprocess tests (the 1-device program is compiled once)."""
+    return str(tmp_path_factory.mktemp("xla_cache"))
+
+
+def test_four_devices_and_two_processes_give_the_same_bits(tmp_path, reference, cache_dir):
     scen = _write_scenario(tmp_path)
     common = [scen, "-n", str(N_DRAWS), "--max-time", str(T_S), "--decimate", str(DECIMATE), "--quiet", "--lanes", "4",
-              "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
+              "--cache-dir", cache_dir]  # fmt: skip
     # 4 virtual CPU devices, chunks of 16 (it fills the persistent compilation cache the next two reuse)
     p4 = _cli(common + ["--out", str(tmp_path / "four"), "--devices", "4", "--chunk", "16"],
               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
@@ -132,12 +138,12 @@ def test_four_devices_and_two_processes_give_the_same_bits(tmp_path, reference):
         assert json.load(fh)["chunk_size"] == 4
 
 
-def test_interrupted_study_resumes_to_the_same_statistics(tmp_path, reference):
+def test_interrupted_study_resumes_to_the_same_statistics(tmp_path, reference, cache_dir):
     """SIGINT, then kill -9, then a restart with the same command: equal to the uninterrupted study."""
     scen = _write_scenario(tmp_path)
     out_dir = tmp_path / "resumed"
     cmd = [scen, "-n", str(N_DRAWS), "--max-time", str(T_S), "--decimate", str(DECIMATE), "--chunk", "4", "--lanes", "4",
-           "--devices", "1", "--out", str(out_dir), "--progress", "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
+           "--devices", "1", "--out", str(out_dir), "--progress", "--cache-dir", cache_dir]  # fmt: skip
     chunks = out_dir / "chunks"
 
     def wait_for_chunks(p, n, timeout=300):

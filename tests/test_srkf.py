@@ -148,6 +148,32 @@ def test_matches_joseph_form(seed, n, m):
     assert not np.any(np.asarray(res.stale))  # max_interval None
 
 
+@pytest.mark.parametrize("seed,n,m", [(4, 4, 2), (5, 6, 3)])
+def test_matches_filterpy_kalman_filter(seed, n, m):
+    """filterpy's KalmanFilter (an independent, widely used covariance-form implementation; Labbe,
+    *Kalman and Bayesian Filters in Python*) on the same record: x, P, NIS-equivalent innovations and
+    the log-likelihood agree to 1e-9 relative."""
+    filterpy_kalman = pytest.importorskip("filterpy.kalman")
+    s = _system(seed, n, m)
+    state0, Qs, Rs = _srkf_inputs(s)
+    res = _run(state0, jnp.asarray(s["F"]), Qs, jnp.asarray(s["H"]), Rs, jnp.asarray(s["zs"]), jnp.asarray(s["has"]))
+    kf = filterpy_kalman.KalmanFilter(dim_x=n, dim_z=m)
+    kf.x = s["x0"].copy()
+    kf.P = s["P0"].copy()
+    kf.F, kf.Q, kf.H, kf.R = s["F"], s["Q"], s["H"], s["R"]
+    P = np.einsum("kij,klj->kil", res.S, res.S)
+    ll = 0.0
+    for k in range(N_STEPS):
+        kf.predict()
+        if s["has"][k]:
+            kf.update(s["zs"][k])
+            ll += kf.log_likelihood
+            np.testing.assert_allclose(res.innovation.nu[k], kf.y, rtol=TOL, atol=TOL * np.max(np.abs(kf.y)))
+        assert _rel(res.x[k], kf.x) < TOL
+        assert _rel(P[k], kf.P) < TOL
+    np.testing.assert_allclose(float(res.log_likelihood), ll, rtol=TOL)
+
+
 def test_single_steps_match_joseph_with_G_and_per_step_matrices():
     """Per-step F, G, Q, H, R (leading axis N) against the NumPy filter; and
     time_update / measurement_update called one by one give the same run."""

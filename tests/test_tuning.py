@@ -82,33 +82,49 @@ def test_loss_gradients_equal_central_differences(problems, loss):
             np.testing.assert_allclose(np.asarray(g[name]).reshape(-1)[i], fd, rtol=1e-5, atol=1e-9)
 
 
-def test_nll_tuning_recovers_R_and_the_true_filters_rms(problems):
-    """From ×10 / ×0.1 wrong starts: the NLL fit recovers the DGPS σ within 10 % and brings the held-out RMS
-    from > 1.5× to < 1.25× the true filter's (48 training draws of 120 epochs, 60 iterations). The accelerometer
-    and gyro noise densities are only weakly identifiable from 1 Hz, 2 m DGPS innovations, so the RMS does not
-    get to the true filter's within a few per cent here (the full-size figures are in benchmarks/RESULTS.md)."""
-    train, test = problems
+def _start():
     true = ig.true_noise(_spec())
-    wrong = tuning.scale_noise(true, dict(zip(FIELDS, (10.0, 0.1, 10.0, 0.1, 10.0))))
-    r = tuning.tune("nll", wrong, train, fields=FIELDS, n_iter=60, batch_size=16)
-    assert r.loss_history[-1] < r.loss_history[0]
+    return true, tuning.scale_noise(true, dict(zip(FIELDS, (10.0, 0.1, 10.0, 0.1, 10.0))))
+
+
+def test_lbfgs_nll_recovers_R_and_the_true_filters_rms(problems):
+    """From ×10 / ×0.1 wrong starts (Q, R and P₀), full-batch L-BFGS on the innovation NLL — no truth used —
+    recovers the DGPS and baro σ within 10 % and a held-out RMS within 5 % of the true filter's
+    (48 training and 48 held-out draws of 120 epochs)."""
+    train, test = problems
+    true, wrong = _start()
+    r = tuning.tune("nll", wrong, train, fields=FIELDS, n_iter=20, method="lbfgs")
     np.testing.assert_allclose(r.noise.gps_sigma_ned_m, true.gps_sigma_ned_m, rtol=0.10)
+    np.testing.assert_allclose(r.noise.baro_sigma_m, true.baro_sigma_m, rtol=0.10)
     rms_true = np.linalg.norm(tuning.corrected_rms(true, test))
     rms_wrong = np.linalg.norm(tuning.corrected_rms(wrong, test))
     rms = np.linalg.norm(tuning.corrected_rms(r.noise, test))
     assert rms_wrong > 1.5 * rms_true  # the start is genuinely bad
-    assert rms < 1.25 * rms_true, (rms, rms_true)
+    assert rms < 1.05 * rms_true, (rms, rms_true)
 
 
-def test_truth_tuning_reaches_the_true_filters_rms(problems):
+def test_lbfgs_truth_loss_reaches_the_true_filters_rms(problems):
     train, test = problems
-    true = ig.true_noise(_spec())
-    wrong = tuning.scale_noise(true, dict(zip(FIELDS, (10.0, 0.1, 10.0, 0.1, 10.0))))
-    r = tuning.tune("truth", wrong, train, fields=FIELDS, n_iter=60, batch_size=16)
+    true, wrong = _start()
+    r = tuning.tune("truth", wrong, train, fields=FIELDS, n_iter=10, method="lbfgs")
     rms_true = np.linalg.norm(tuning.corrected_rms(true, test))
     rms = np.linalg.norm(tuning.corrected_rms(r.noise, test))
-    assert r.loss_history[-1] < 0.5 * r.loss_history[0]
-    assert rms < 1.15 * rms_true, (rms, rms_true)
+    assert rms < 1.05 * rms_true, (rms, rms_true)
+
+
+def test_adam_minibatches_improve_from_the_wrong_start(problems):
+    """Mini-batch Adam (16 of 48 draws per step, 40 steps): the loss falls, the DGPS σ comes within 10 % and
+    the held-out RMS closes most of the gap. The accelerometer and gyro noise densities are only weakly
+    identifiable from 2–3 m, 1 Hz DGPS innovations, so noisy mini-batch steps leave them near the start."""
+    train, test = problems
+    true, wrong = _start()
+    r = tuning.tune("nll", wrong, train, fields=FIELDS, n_iter=40, batch_size=16)
+    assert r.loss_history[-5:].mean() < 0.5 * r.loss_history[0]
+    np.testing.assert_allclose(r.noise.gps_sigma_ned_m, true.gps_sigma_ned_m, rtol=0.10)
+    rms_true = np.linalg.norm(tuning.corrected_rms(true, test))
+    rms_wrong = np.linalg.norm(tuning.corrected_rms(wrong, test))
+    rms = np.linalg.norm(tuning.corrected_rms(r.noise, test))
+    assert rms - rms_true < 0.5 * (rms_wrong - rms_true)
 
 
 def test_tune_rejects_bad_arguments(problems):
@@ -118,6 +134,10 @@ def test_tune_rejects_bad_arguments(problems):
         tuning.tune("mse", true, train, fields=FIELDS)
     with pytest.raises(ValueError, match="batch_size"):
         tuning.tune("nll", true, train, fields=FIELDS, batch_size=1000)
+    with pytest.raises(ValueError, match="full batch"):
+        tuning.tune("nll", true, train, fields=FIELDS, batch_size=8, method="lbfgs")
+    with pytest.raises(ValueError, match="method"):
+        tuning.tune("nll", true, train, fields=FIELDS, method="sgd")
 
 
 @pytest.fixture(scope="module")
