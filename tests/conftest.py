@@ -16,3 +16,23 @@ import hypothesis  # noqa: E402
 
 hypothesis.settings.register_profile("jaxnav", deadline=None, max_examples=60, derandomize=True)
 hypothesis.settings.load_profile("jaxnav")
+
+
+import gc  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop every test module's compiled XLA programs when the module is done.
+
+    One process runs the whole suite and compiles many hundreds of programs;
+    each keeps its JIT-compiled code mapped, and a long suite otherwise
+    approaches the kernel's per-process memory-map limit (vm.max_map_count),
+    where the CPU compiler fails. Programs a later module needs are simply
+    compiled again.
+    """
+    yield
+    jax.clear_caches()
+    gc.collect()
