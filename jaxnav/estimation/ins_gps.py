@@ -475,7 +475,7 @@ def correct_ins(nav_ins: NavState, x_hat) -> NavState:
     return renormalize(error_model.perturb_nav(nav_ins, -x_hat[:9]))
 
 
-def true_noise(spec: FusionSpec, dt_imu_s=None) -> FilterNoise:
+def true_noise(spec: FusionSpec) -> FilterNoise:
     """The filter noise parameters that match a :class:`FusionSpec` exactly (the "true" filter).
 
     Q from the IMU's white-noise densities and random walks
@@ -485,17 +485,14 @@ def true_noise(spec: FusionSpec, dt_imu_s=None) -> FilterNoise:
     from x̂₀ = 0). The barometer-bias walk is 0 (the barometer's bias is a
     constant). The model is exact only for an IMU without misalignment and
     Gauss–Markov bias and a barometer without scale-factor and pressure-bias
-    errors (those are not among the 22 states); ``dt_imu_s`` is unused and
-    kept for symmetry with the simulation.
+    errors (those are not among the 22 states).
 
     Args:
         spec: :class:`FusionSpec`.
-        dt_imu_s: unused.
 
     Returns:
         :class:`FilterNoise`.
     """
-    del dt_imu_s
     s = spec.ins.imu
     b = spec.baro
     p0 = jnp.concatenate([
