@@ -183,6 +183,40 @@ def _atomic_write_text(path: str, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _create_text_exclusive(path: str, text: str) -> bool:
+    """Write ``path`` complete and only if it does not exist yet (atomic across processes).
+
+    The text goes to a temporary file that is then hard-linked to ``path``: the link fails
+    when ``path`` exists, so of several processes starting one study exactly one writes the
+    manifest and the others read a complete file. Returns whether this call wrote it.
+    """
+    folder = os.path.dirname(path)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".txt", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            return False
+        except OSError:  # a file system without hard links: exclusive create, then fill
+            try:
+                with open(path, "x", encoding="utf-8") as fh:
+                    fh.write(text)
+            except FileExistsError:
+                return False
+        return True
+    finally:
+        os.unlink(tmp)
+
+
+def _read_manifest(path: str) -> dict | None:
+    if not os.path.exists(path):
+        return None
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
 class _Progress:
     """Draws done, draws per second and ETA on stderr (a rewritten line on a terminal)."""
 
@@ -410,11 +444,9 @@ def run_study(
 
     os.makedirs(os.path.join(out_dir, "chunks"), exist_ok=True)
     man_path = os.path.join(out_dir, "manifest.json")
-    if os.path.exists(man_path):
-        with open(man_path, encoding="utf-8") as fh:
-            old = json.load(fh)
-        if chunk_size is None:
-            chunk_size = int(old.get("chunk_size", 0)) or None
+    old = _read_manifest(man_path)
+    if old is not None and chunk_size is None:
+        chunk_size = int(old.get("chunk_size", 0)) or None
     if chunk_size is None:
         chunk_size = _default_chunk(n_draws, n_log, lanes * n_dev, memory_bytes)
     chunk_size = _check_positive_int("chunk_size", chunk_size)
@@ -422,7 +454,9 @@ def run_study(
     if chunk_size % lanes:
         raise ValueError(f"run_study: chunk_size = {chunk_size} must be a multiple of lanes = {lanes}")
     manifest = _manifest(scenario, n_draws, chunk_size, n_log, decimate, variables, seed, lanes)
-    if os.path.exists(man_path):
+    if old is None and not _create_text_exclusive(man_path, json.dumps(manifest, indent=1)):
+        old = _read_manifest(man_path)  # another process sharing the folder wrote it first
+    if old is not None:
         diff = {k: (old.get(k), v) for k, v in manifest.items() if old.get(k) != v}
         if diff:
             raise ValueError(
@@ -430,8 +464,6 @@ def run_study(
                 f"({', '.join(f'{k}: {a!r} there, {b!r} now' for k, (a, b) in diff.items())}); "
                 "use a new folder or the same arguments"
             )
-    else:
-        _atomic_write_text(man_path, json.dumps(manifest, indent=1))
 
     n_chunks = -(-n_draws // chunk_size)
     chunk_path = lambda c: os.path.join(out_dir, "chunks", f"chunk_{c:06d}.npz")  # noqa: E731

@@ -194,6 +194,19 @@ def test_max_chunks_and_a_mismatched_folder(tmp_path, reference):
     _assert_identical(reference, r2)
 
 
+def test_manifest_is_written_by_exactly_one_of_several_racing_processes(tmp_path):
+    """Processes starting one shared study at once: one writes the manifest, the rest read it whole."""
+    import concurrent.futures as cf
+
+    path = str(tmp_path / "manifest.json")
+    texts = [json.dumps({"writer": i, "pad": "x" * 100_000}) for i in range(16)]
+    with cf.ThreadPoolExecutor(8) as pool:
+        wrote = list(pool.map(lambda t: mc._create_text_exclusive(path, t), texts))
+    assert sum(wrote) == 1
+    assert mc._read_manifest(path) == json.loads(texts[wrote.index(True)])
+    assert sorted(os.listdir(tmp_path)) == ["manifest.json"]  # no temporary files left behind
+
+
 def test_failed_draws_are_counted_listed_and_kept_out_of_the_statistics(tmp_path):
     """Flying on the estimate with large initial altitude errors: the draws that think they are too high crash."""
     d = S.scenario_to_dict(SCENARIO)
