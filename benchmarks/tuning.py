@@ -9,9 +9,12 @@ baseline is the filter with the true noise parameters on the same held-out
 draws. Prints one JSON line per measurement.
 
 Then the same two losses by full-batch L-BFGS (``--lbfgs-iters`` iterations
-over all training draws).
+over all training draws), and the NLL fit of L-BFGS polished by BHHH scoring
+(``--bhhh-iters`` iterations). For the NLL runs the training NLL of the fit is
+printed beside that of the true noise parameters: a fit whose NLL is above the
+truth's has not converged.
 
-    python benchmarks/tuning.py [--iters 100] [--batch 16] [--lbfgs-iters 25] [--checkpoint 24] [--train 256] [--test 128] [--time 600]
+    python benchmarks/tuning.py [--iters 100] [--batch 16] [--lbfgs-iters 25] [--bhhh-iters 20] [--checkpoint 24] [--train 256] [--test 128] [--time 600] [--only nll_lbfgs]
 """
 
 import argparse
@@ -39,6 +42,9 @@ def main():
     ap.add_argument("--iters", type=int, default=100)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lbfgs-iters", type=int, default=25)
+    ap.add_argument("--bhhh-iters", type=int, default=20)
+    ap.add_argument("--only", choices=("all", "nll_lbfgs"), default="all",
+                    help="nll_lbfgs: only the NLL L-BFGS fit and its BHHH polish")
     ap.add_argument("--checkpoint", type=int, default=24, help="remat block (epochs) of the L-BFGS runs")
     ap.add_argument("--train", type=int, default=256)
     ap.add_argument("--test", type=int, default=128)
@@ -59,19 +65,40 @@ def main():
     rms_true = float(np.linalg.norm(tuning.corrected_rms(true, p_test)))
     rms_wrong = float(np.linalg.norm(tuning.corrected_rms(wrong, p_test)))
     emit(what="baseline", heldout_rms_true_m=rms_true, heldout_rms_wrong_start_m=rms_wrong)
-    runs = [(loss, "adam", a.iters, a.batch) for loss in ("truth", "nll")]
-    runs += [(loss, "lbfgs", a.lbfgs_iters, None) for loss in ("truth", "nll")]
+    nll_train = jax.jit(lambda th, base: tuning.nll_loss(th, base, p_train, a.checkpoint))
+    nll_true = float(nll_train(tuning.to_unconstrained(true, FIELDS), true))
+    emit(what="baseline_nll", train_nll_true=nll_true)
+
+    def report(name, r, iters, batch, wall_s, compile_s, loss):
+        rms = float(np.linalg.norm(tuning.corrected_rms(r.noise, p_test)))
+        extra = {}
+        if loss == "nll":
+            extra = dict(train_nll_fit=float(nll_train(tuning.to_unconstrained(r.noise, FIELDS), r.noise)),
+                         train_nll_true=nll_true)
+        emit(what=name, iterations=iters, batch=batch or a.train, wall_s=round(wall_s, 2),
+             compile_s=round(compile_s, 2), heldout_rms_m=rms, ratio_to_true=rms / rms_true,
+             gps_sigma_ratio=(np.asarray(r.noise.gps_sigma_ned_m) / np.asarray(true.gps_sigma_ned_m)).round(4).tolist(),
+             baro_sigma_ratio=round(float(r.noise.baro_sigma_m / true.baro_sigma_m), 4),
+             loss_first=float(r.loss_history[0]), loss_last=float(r.loss_history[-1]), **extra)
+
+    runs = [] if a.only != "all" else [(loss, "adam", a.iters, a.batch) for loss in ("truth", "nll")]
+    runs += [(loss, "lbfgs", a.lbfgs_iters, None) for loss in (("truth", "nll") if a.only == "all" else ("nll",))]
     for loss, method, iters, batch in runs:
         # the line search keeps several full-batch evaluations alive: rematerialise the scan in blocks
         ck = a.checkpoint if method == "lbfgs" else None
         r = tuning.tune(loss, wrong, p_train, fields=FIELDS, n_iter=iters, batch_size=batch, method=method,
                         checkpoint_every=ck)
-        rms = float(np.linalg.norm(tuning.corrected_rms(r.noise, p_test)))
-        emit(what=f"tune_{loss}_{method}", iterations=iters, batch=batch or a.train, wall_s=round(r.wall_s, 2),
-             compile_s=round(r.compile_s, 2), heldout_rms_m=rms, ratio_to_true=rms / rms_true,
-             gps_sigma_ratio=(np.asarray(r.noise.gps_sigma_ned_m) / np.asarray(true.gps_sigma_ned_m)).round(4).tolist(),
-             baro_sigma_ratio=round(float(r.noise.baro_sigma_m / true.baro_sigma_m), 4),
-             loss_first=float(r.loss_history[0]), loss_last=float(r.loss_history[-1]))
+        report(f"tune_{loss}_{method}", r, iters, batch, r.wall_s, r.compile_s, loss)
+        if loss == "nll" and method == "lbfgs" and a.bhhh_iters > 0:
+            # polish the L-BFGS fit with BHHH scoring (started from where L-BFGS stopped)
+            rb = tuning.tune("nll", r.noise, p_train, fields=FIELDS, n_iter=a.bhhh_iters, method="bhhh",
+                             checkpoint_every=a.checkpoint)
+            report("tune_nll_lbfgs_then_bhhh", rb, f"{iters}+{len(rb.loss_history)}", None,
+                   r.wall_s + rb.wall_s, r.compile_s + rb.compile_s, "nll")
+            std = {k: np.round(np.asarray(v), 3).tolist() for k, v in rb.theta_std.items()}
+            ratio = {k: np.round(np.asarray(getattr(rb.noise, k)) / np.asarray(getattr(true, k)), 3).tolist()
+                     for k in FIELDS if k != "p0_sigma"}
+            emit(what="bhhh_fit", fitted_over_true=ratio, theta_std=std)
     # cost of one full-batch gradient (all training draws), for reference
     theta = tuning.to_unconstrained(wrong, FIELDS)
     g = jax.jit(jax.value_and_grad(tuning.nll_loss))

@@ -270,15 +270,9 @@ def study_to_npz(study, path) -> None:
     """
     s = _check_study(study, "study_to_npz")
     path = _check_path(path, ".npz")
-    arrays = dict(time_s=np.asarray(s.time_s), used=np.asarray(s.used), percentiles=np.asarray(s.percentiles, np.float64))
-    for k in s.variables:
-        for stat in _STATS + ("pct", "final"):
-            arrays[f"{stat}__{k}"] = np.asarray(getattr(s, stat)[k])
-    for k, v in s.flags.items():
-        arrays[f"flag__{k}"] = np.asarray(v)
-    meta = dict(variables=list(s.variables), units={k: _study_unit(k) for k in s.variables}, failed=s.failed,
-                n_draws=int(s.n_draws), n_used=int(s.n_used), seed=int(s.seed), scenario=s.scenario)  # fmt: skip
-    arrays["meta_json"] = np.asarray(json.dumps(meta))
+    from jaxnav import montecarlo
+
+    arrays = montecarlo.result_arrays(s, extra_meta=dict(units={k: _study_unit(k) for k in s.variables}))
     np.savez(path, **arrays)
 
 

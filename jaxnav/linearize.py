@@ -610,32 +610,19 @@ def coupling_table(
 def plot_sigma(omega_radps, singular_values, *, title: str = "Singular values", ax=None):
     """Plot singular values in dB against log frequency (thesis Figs. 4.1–4.2).
 
-    Imports matplotlib lazily and never selects a backend (use a
-    non-interactive backend such as Agg to save files headless).
+    The same figure as :func:`jaxnav.plots.plot_sigma` (this is that function
+    under the linearisation module's argument names), kept here so that
+    ``linearize.sigma`` and its plot sit side by side.
 
     Args:
         omega_radps: (k,) frequencies [rad/s].
-        singular_values: (k, r) singular values (absolute), e.g. :func:`sigma`.
+        singular_values: (k,) or (k, r) singular values (absolute), e.g. :func:`sigma`.
         title: axes title.
         ax: optional matplotlib Axes to draw into.
 
     Returns:
         matplotlib Figure.
     """
-    import matplotlib.pyplot as plt
+    from jaxnav import plots
 
-    w = np.asarray(omega_radps, dtype=np.float64)
-    sv = np.asarray(singular_values, dtype=np.float64)
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
-    else:
-        fig = ax.figure
-    db = 20.0 * np.log10(np.maximum(sv, 1e-300))
-    for i in range(db.shape[1]):
-        ax.semilogx(w, db[:, i], label=f"σ{i + 1}")
-    ax.set_xlabel("Frequency (rad/s)")
-    ax.set_ylabel("Singular values (dB)")
-    ax.set_title(title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    return fig
+    return plots.plot_sigma(omega_radps, singular_values, ax=ax, title=title)

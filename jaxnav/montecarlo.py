@@ -66,6 +66,7 @@ __all__ = [
     "linear_prediction",
     "load_result",
     "plot_rms",
+    "result_arrays",
 ]
 
 #: Logged error variables exported by default (fields of :class:`jaxnav.sim.SimLog`).
@@ -559,16 +560,28 @@ def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, 
     )  # fmt: skip
 
 
-def _save_result(out_dir: str, r: StudyResult) -> None:
-    arrays = dict(time_s=r.time_s, used=r.used, percentiles=np.asarray(r.percentiles))
+def result_arrays(r: StudyResult, extra_meta: dict | None = None) -> dict[str, np.ndarray]:
+    """The arrays of a study's ``result.npz`` (the one layout :func:`load_result` reads).
+
+    Keys: ``time_s``, ``used``, ``percentiles``, ``<stat>__<variable>`` for stat
+    in rms, mean, std, max_abs, pct, final, ``flag__<name>``, and ``meta_json``
+    (variables, failed draws, counts, seed, scenario, plus ``extra_meta``).
+    """
+    arrays = dict(time_s=np.asarray(r.time_s), used=np.asarray(r.used),
+                  percentiles=np.asarray(r.percentiles, dtype=np.float64))  # fmt: skip
     for k in r.variables:
         for stat in ("rms", "mean", "std", "max_abs", "pct", "final"):
-            arrays[f"{stat}__{k}"] = getattr(r, stat)[k]
+            arrays[f"{stat}__{k}"] = np.asarray(getattr(r, stat)[k])
     for k, v in r.flags.items():
-        arrays[f"flag__{k}"] = v
-    meta = dict(variables=list(r.variables), failed=r.failed, n_draws=r.n_draws, n_used=r.n_used, seed=r.seed,
-                scenario=r.scenario)  # fmt: skip
+        arrays[f"flag__{k}"] = np.asarray(v)
+    meta = dict(variables=list(r.variables), failed=r.failed, n_draws=int(r.n_draws), n_used=int(r.n_used),
+                seed=int(r.seed), scenario=r.scenario, **(extra_meta or {}))  # fmt: skip
     arrays["meta_json"] = np.asarray(json.dumps(meta))
+    return arrays
+
+
+def _save_result(out_dir: str, r: StudyResult) -> None:
+    arrays = result_arrays(r)
     _atomic_savez(os.path.join(out_dir, "result.npz"), **arrays)
     _atomic_write_text(os.path.join(out_dir, "summary.txt"), r.summary() + "\n")
 

@@ -94,6 +94,11 @@ class TuneResult(NamedTuple):
             loss for Adam; full-batch for L-BFGS, shorter if it stopped early).
         wall_s: wall time of the iterations [s] (compilation excluded).
         compile_s: time of the first (compiling) iteration [s].
+        theta_std: ``method="bhhh"`` only (else None): asymptotic standard errors of
+            the tuned θ = ln σ, √diag of the inverse outer-product-of-scores
+            information at the result (a std of 0.05 is ≈ 5 % on σ); large values
+            mark parameters the data barely identify. NaN when there are no
+            more draws than tuned numbers (the estimate is then singular).
     """
 
     noise: ig.FilterNoise
@@ -101,6 +106,7 @@ class TuneResult(NamedTuple):
     loss_history: np.ndarray
     wall_s: float
     compile_s: float
+    theta_std: dict | None = None
 
 
 def prepare(data: ig.FusionData) -> TuningProblem:
@@ -130,38 +136,72 @@ def _check_fields(func: str, fields) -> tuple[str, ...]:
     return fields
 
 
-def to_unconstrained(noise: ig.FilterNoise, fields: Sequence[str]) -> dict:
+def _check_tied(func: str, fields: tuple[str, ...], tied) -> tuple[str, ...]:
+    tied = (tied,) if isinstance(tied, str) else tuple(tied)
+    bad = [f for f in tied if f not in fields]
+    if bad:
+        raise ValueError(f"{func}: tied fields must be among the tuned fields {fields!r}, got {bad!r}")
+    return tied
+
+
+def _geomean(v):
+    return jnp.exp(jnp.mean(jnp.log(v)))
+
+
+def to_unconstrained(noise: ig.FilterNoise, fields: Sequence[str], tied: Sequence[str] = ()) -> dict:
     """θ = {field: ln σ} for the tuned fields (each σ must be > 0).
+
+    A field named in ``tied`` gets one scalar θ for all its components,
+    θ = mean ln σ (ln of the geometric mean): the components move together
+    by one common factor and keep their ratios to each other (e.g. the three
+    axes of one accelerometer triad).
 
     Args:
         noise: :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
         fields: names of the tuned fields.
+        tied: names of tuned fields whose components share one parameter.
 
     Returns:
-        dict field → ln of the field's array.
+        dict field → ln of the field's array (a scalar for tied fields).
     """
     fields = _check_fields("to_unconstrained", fields)
+    tied = _check_tied("to_unconstrained", fields, tied)
     out = {}
     for f in fields:
         v = np.asarray(getattr(noise, f), dtype=float)
         if np.any(v <= 0.0) or not np.all(np.isfinite(v)):
             raise ValueError(f"to_unconstrained: noise.{f} must be > 0 to be tuned in log space, got {v.tolist()}")
-        out[f] = jnp.log(jnp.asarray(v, _F))
+        lv = jnp.log(jnp.asarray(v, _F))
+        out[f] = jnp.mean(lv) if f in tied else lv
     return out
 
 
 def from_unconstrained(theta: dict, base: ig.FilterNoise) -> ig.FilterNoise:
     """The :class:`~jaxnav.estimation.ins_gps.FilterNoise` with σ = exp(θ) in the tuned fields and ``base`` elsewhere.
 
+    A scalar θ for a field with components (a tied field, :func:`to_unconstrained`)
+    gives σ = exp(θ) · σ_base / geomean(σ_base): ``base``'s ratios between the
+    components with geometric mean exp(θ).
+
     Args:
         theta: dict field → ln σ.
-        base: the untuned values.
+        base: the untuned values (and, for tied fields, the ratios between components).
 
     Returns:
         :class:`~jaxnav.estimation.ins_gps.FilterNoise`.
     """
     _check_fields("from_unconstrained", theta.keys())
-    return base._replace(**{f: jnp.exp(v) for f, v in theta.items()})
+    out = {}
+    for f, v in theta.items():
+        b = jnp.asarray(getattr(base, f), _F)
+        v = jnp.asarray(v, _F)
+        if v.ndim == 0 and b.ndim > 0:
+            out[f] = jnp.exp(v) * b / _geomean(b)
+        elif v.shape == b.shape:
+            out[f] = jnp.exp(v)
+        else:
+            raise ValueError(f"from_unconstrained: theta[{f!r}] has shape {v.shape}; allowed: {b.shape} or () (tied)")
+    return base._replace(**out)
 
 
 def scale_noise(noise: ig.FilterNoise, factors: dict) -> ig.FilterNoise:
@@ -254,7 +294,7 @@ def _take(problem: TuningProblem, idx) -> TuningProblem:
 def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *, fields: Sequence[str],
          n_iter: int = 100, batch_size: int | None = None, method: str = "adam",
          optimizer: optax.GradientTransformation | None = None, seed: int = 0,
-         checkpoint_every: int | None = None) -> TuneResult:
+         checkpoint_every: int | None = None, tied: Sequence[str] = ()) -> TuneResult:
     """Fit the tuned fields of the filter's noise parameters by gradient descent (optax).
 
     ``method="adam"``: each iteration evaluates ``loss`` and its gradient on a
@@ -265,6 +305,25 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     to 0.009 over ``n_iter`` (lr_k = 0.3 · 0.03^(k/n_iter)). Cheap per
     iteration; the mini-batch noise limits how far weakly identifiable
     parameters are moved.
+
+    ``method="bhhh"`` (``loss="nll"`` only): full-batch Berndt–Hall–Hall–Hausman
+    scoring (Berndt, Hall, Hall & Hausman, "Estimation and inference in
+    nonlinear structural models", Ann. Econ. Soc. Meas. 3(4), 1974), made
+    robust with Levenberg–Marquardt damping. The draws are independent and,
+    under the model, the innovations of one draw are a martingale-difference
+    sequence, so the spread of the per-draw scores estimates the Fisher
+    information: with ℓ_d the draw's mean negative log-likelihood over its N
+    epochs and g_d = ∇ℓ_d, the loss' Hessian is ≈ H = (N/D) Σ_d (g_d − ḡ)(g_d − ḡ)ᵀ.
+    Each iteration takes d = −(H + μI)⁻¹ḡ, accepted when the loss falls by
+    more than 1e-4 of the quadratic model's prediction; μ is adapted by
+    Nielsen's rule (Madsen, Nielsen & Tingleff, *Methods for Non-Linear Least
+    Squares Problems*, 2004, §3.2). It stops when ḡᵀH⁻¹ḡ/2 < 1e-9. The
+    per-draw gradients cost one vmapped gradient (the price of one full-batch
+    gradient). H approximates the curvature well only near the optimum:
+    use it to finish what ``"lbfgs"`` or ``"adam"`` started (far from the
+    optimum it is slower than L-BFGS). It returns the standard errors of θ
+    (``theta_std``, √diag (D N H)⁻¹), which show which noise parameters the
+    innovations identify at all.
 
     ``method="lbfgs"``: full-batch L-BFGS (two-loop recursion with memory 10,
     initial scaling γ = sᵀy / yᵀy; Nocedal & Wright, *Numerical Optimization*,
@@ -284,15 +343,19 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
         fields: names of the tuned fields.
         n_iter: iterations (≥ 1).
         batch_size: draws per iteration (1 … D), or None for all.
-        method: ``"adam"`` or ``"lbfgs"``.
+        method: ``"adam"``, ``"lbfgs"`` or ``"bhhh"``.
         optimizer: an ``optax.GradientTransformation`` replacing Adam (``"adam"`` only).
         seed: seed of the batch permutation.
         checkpoint_every: remat block length for the filter scan (divides N).
+        tied: tuned fields whose components share one common factor
+            (:func:`to_unconstrained`); e.g. the per-axis IMU noise densities of
+            a triad whose axes are alike: fewer, better identified parameters.
 
     Returns:
         :class:`TuneResult`.
     """
     fields = _check_fields("tune", fields)
+    tied = _check_tied("tune", fields, tied)
     if isinstance(loss, str):
         if loss not in ("truth", "nll"):
             raise ValueError(f"tune: loss must be 'truth', 'nll' or a callable, got {loss!r}")
@@ -301,17 +364,19 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
         loss_fn = loss
     else:
         raise ValueError(f"tune: loss must be 'truth', 'nll' or a callable, got {type(loss).__name__}")
-    if method not in ("adam", "lbfgs"):
-        raise ValueError(f"tune: method must be 'adam' or 'lbfgs', got {method!r}")
+    if method not in ("adam", "lbfgs", "bhhh"):
+        raise ValueError(f"tune: method must be 'adam', 'lbfgs' or 'bhhh', got {method!r}")
+    if method == "bhhh" and loss != "nll":
+        raise ValueError(f"tune: method='bhhh' needs loss='nll' (a log-likelihood), got loss={loss!r}")
     if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 1:
         raise ValueError(f"tune: n_iter must be an int >= 1, got {n_iter!r}")
     D = problem.n_draws
-    if method == "lbfgs" and batch_size is not None:
-        raise ValueError(f"tune: method='lbfgs' needs the full batch (batch_size=None), got batch_size={batch_size!r}")
+    if method in ("lbfgs", "bhhh") and batch_size is not None:
+        raise ValueError(f"tune: method={method!r} needs the full batch (batch_size=None), got batch_size={batch_size!r}")
     B = D if batch_size is None else batch_size
     if isinstance(B, bool) or not isinstance(B, int) or not 1 <= B <= D:
         raise ValueError(f"tune: batch_size must be None or an int in [1, {D}], got {batch_size!r}")
-    theta = to_unconstrained(noise0, fields)
+    theta = to_unconstrained(noise0, fields, tied)
     base = noise0
     if optimizer is None:
         def schedule(count):
@@ -324,6 +389,8 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
 
     if method == "lbfgs":
         return _lbfgs(loss_fn, theta, base, problem, n_iter, checkpoint_every)
+    if method == "bhhh":
+        return _bhhh(theta, base, problem, n_iter, checkpoint_every)
 
     @jax.jit
     def step(theta, opt_state, idx):
@@ -356,8 +423,7 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     return TuneResult(from_unconstrained(theta, base), theta, history, wall, compile_s)
 
 
-def _lbfgs(loss_fn, theta0: dict, base, problem, n_iter: int, checkpoint_every, memory: int = 10) -> TuneResult:
-    """Full-batch L-BFGS with backtracking (see :func:`tune`); parameters flattened to one vector."""
+def _flattener(theta0: dict):
     leaves, treedef = jax.tree.flatten(theta0)
     shapes = [np.shape(x) for x in leaves]
     sizes = [int(np.prod(sh)) for sh in shapes]
@@ -369,8 +435,89 @@ def _lbfgs(loss_fn, theta0: dict, base, problem, n_iter: int, checkpoint_every, 
             i += n
         return jax.tree.unflatten(treedef, parts)
 
-    def flat(tree):
-        return np.concatenate([np.ravel(np.asarray(x)) for x in jax.tree.leaves(tree)])
+    def flat(tree, lead: int = 0):
+        """Leaves of ``tree`` as one vector (or, with ``lead`` = 1, one row per leading index)."""
+        arrs = [np.asarray(x) for x in jax.tree.leaves(tree)]
+        if lead:
+            return np.concatenate([a.reshape(a.shape[0], -1) for a in arrs], axis=1)
+        return np.concatenate([np.ravel(a) for a in arrs])
+
+    return flat, unflat
+
+
+def _nll_per_draw(theta, base, problem, checkpoint_every):
+    """Per-draw mean negative log-likelihood ℓ_d and its gradient g_d (one vmapped pass)."""
+    noise_of = functools.partial(from_unconstrained, base=base)
+
+    def one(th, d, m):
+        res = ig.run_ins_gps_filter(d, noise_of(th), form="covariance", update="standard", models=m,
+                                    checkpoint_every=checkpoint_every)
+        return -jnp.mean(res.log_likelihood)
+
+    data = problem.data
+    t = jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape)
+    return jax.vmap(jax.value_and_grad(one), in_axes=(None, 0, 0))(theta, data._replace(t_s=t), problem.models)
+
+
+def _bhhh(theta0: dict, base, problem, n_iter: int, checkpoint_every, tol: float = 1e-9) -> TuneResult:
+    """Full-batch BHHH scoring with Levenberg–Marquardt damping (see :func:`tune`)."""
+    flat, unflat = _flattener(theta0)
+    n_epochs = int(problem.data.z.shape[1])
+    scores = jax.jit(lambda th: _nll_per_draw(th, base, problem, checkpoint_every))
+    val = jax.jit(lambda th: nll_loss(th, base, problem, checkpoint_every))
+
+    def evaluate(x):
+        fd, gd = scores(unflat(x))
+        G = flat(gd, lead=1)  # (D, P)
+        g = G.mean(axis=0)
+        Gc = G - g  # centred: far from the optimum the mean score would swamp the curvature
+        H = n_epochs * (Gc.T @ Gc) / G.shape[0]
+        return float(np.mean(np.asarray(fd))), g, H
+
+    def solve(H, g):
+        ridge = 1e-12 * max(np.trace(H) / H.shape[0], 1e-300)
+        return np.linalg.solve(H + ridge * np.eye(H.shape[0]), g)
+
+    t_start = time.perf_counter()
+    x = flat(theta0)
+    f, g, H = evaluate(x)
+    compile_s = time.perf_counter() - t_start
+    t_iter = time.perf_counter()
+    history = []
+    eye = np.eye(H.shape[0])
+    mu, nu = 1e-3 * float(np.max(np.diag(H))), 2.0
+    for _ in range(n_iter):
+        history.append(f)
+        if (g @ solve(H, g)) / 2.0 < tol:
+            break  # the undamped step predicts a decrease below tolerance: converged
+        for _ in range(30):
+            d = -np.linalg.solve(H + mu * eye, g)
+            predicted = -(g @ d + 0.5 * d @ H @ d)
+            f_new = float(val(unflat(x + d)))
+            rho = (f - f_new) / predicted if predicted > 0 else -1.0
+            if np.isfinite(f_new) and rho > 1e-4:
+                mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu = 2.0
+                break
+            mu *= nu
+            nu *= 2.0
+        else:
+            break  # no decrease found: converged to round-off
+        x = x + d
+        f, g, H = evaluate(x)
+    theta = unflat(x)
+    if problem.n_draws > x.size:
+        cov = np.linalg.inv(H * (n_epochs * problem.n_draws))
+        theta_std = unflat(np.sqrt(np.maximum(np.diag(cov), 0.0)))
+    else:  # D centred scores span at most D - 1 directions: the information estimate is singular
+        theta_std = unflat(np.full(x.size, np.nan))
+    wall = time.perf_counter() - t_iter
+    return TuneResult(from_unconstrained(theta, base), theta, np.asarray(history), wall, compile_s, theta_std)
+
+
+def _lbfgs(loss_fn, theta0: dict, base, problem, n_iter: int, checkpoint_every, memory: int = 10) -> TuneResult:
+    """Full-batch L-BFGS with backtracking (see :func:`tune`); parameters flattened to one vector."""
+    flat, unflat = _flattener(theta0)
 
     vg = jax.jit(jax.value_and_grad(lambda th: loss_fn(th, base, problem, checkpoint_every)))
     val = jax.jit(lambda th: loss_fn(th, base, problem, checkpoint_every))

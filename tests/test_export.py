@@ -165,6 +165,24 @@ def test_netcdf_round_trip(run, tmp_path):
     ds.close()
 
 
+def test_netcdf_study_round_trip(tmp_path):
+    xr = pytest.importorskip("xarray")
+    s = _study()
+    p = tmp_path / "study.nc"
+    export.to_netcdf(s, p)
+    with xr.open_dataset(p) as ds:
+        np.testing.assert_array_equal(ds["time_s"].values, s.time_s)
+        np.testing.assert_array_equal(ds["percentile"].values, [5.0, 95.0])
+        np.testing.assert_array_equal(ds["rms__ins_pos_err_ned_m"].values, s.rms["ins_pos_err_ned_m"])
+        np.testing.assert_array_equal(ds["pct__ins_psi_rad"].values, s.pct["ins_psi_rad"])
+        np.testing.assert_array_equal(ds[f"final__{montecarlo.HORIZONTAL}"].values, s.final[montecarlo.HORIZONTAL])
+        np.testing.assert_array_equal(ds["used"].values, [1, 0, 1])
+        np.testing.assert_array_equal(ds["flag__crashed"].values, [0, 1, 0])
+        assert ds["rms__ins_pos_err_ned_m"].attrs["units"] == "m"
+        assert ds.attrs["scenario"] == "hand_built" and ds.attrs["n_used"] == 2
+        assert json.loads(ds.attrs["failed"]) == s.failed
+
+
 def test_bad_inputs_raise_value_error(run, tmp_path):
     _, res = run
     with pytest.raises(ValueError, match="SimLog"):

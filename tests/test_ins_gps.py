@@ -1,7 +1,6 @@
 """The 22-state INS/DGPS filter: model matrices against independent derivations, the two filter forms
 against each other, and consistency (NEES/NIS) over Monte Carlo draws."""
 
-import math
 
 import jax
 import jax.numpy as jnp
@@ -9,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxnav import earth, rotations
+from jaxnav import rotations
 from jaxnav.estimation import ins_gps as ig
 from jaxnav.nav import baro, error_model, imu
 from jaxnav.nav import trajectory as tj
@@ -115,7 +114,10 @@ def test_discretisation_equals_van_loan(draws):
     assert float(jnp.max(jnp.abs(Phi - Phi_ref))) < 1e-7 * float(jnp.max(jnp.abs(Phi_ref)))
     Qd = np.asarray(Gam @ Gam.T)
     scale = np.sqrt(np.outer(np.diag(Qd_ref), np.diag(Qd_ref)))
-    mask = scale > 0
+    # states with no process noise (scale factors) have Q_d = 0 exactly here but
+    # round-off of the 44 × 44 expm (≲ 1e-38, CPU-dependent) in the reference: compare
+    # only the entries of noise-driven states
+    mask = scale > 1e-14 * scale.max()
     np.testing.assert_array_less(np.abs(Qd - np.asarray(Qd_ref))[mask] / scale[mask], 1e-8)
     with pytest.raises(ValueError, match="order"):
         ig.discretize_22(F, G, psd, 1.0, order=0)

@@ -21,7 +21,6 @@ into the vertical, and that alone moves the east curves by 9 % of their
 peak at 2600 s (measured).
 """
 
-import math
 import tomllib
 
 import jax

@@ -408,6 +408,11 @@ def test_plot_sigma_matches_the_analytic_first_order_gain():
         plots.plot_sigma(np.concatenate([[0.0], w[1:]]), sv)
     with pytest.raises(ValueError, match="singular_values must be finite and >= 0"):
         plots.plot_sigma(w, -sv)
+    # the linearisation module's entry point draws the same figure
+    fig2 = linearize.plot_sigma(w, sv, title="same")
+    for i in range(2):
+        np.testing.assert_array_equal(fig2.axes[0].lines[i].get_ydata(), ax.lines[i].get_ydata())
+    assert fig2.axes[0].get_title() == "same"
 
 
 def test_functions_draw_into_given_axes(flight):

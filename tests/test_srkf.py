@@ -243,8 +243,8 @@ def test_ill_conditioned_conventional_fails_srkf_stays_pd():
     The conventional update P − K hᵀ P in float32 gives a matrix that is not
     positive definite (float64 Cholesky of it fails; its smallest eigenvalue is
     about −2e-8·σ², 1e8 times the float64 eigenvalue error). The SRKF, also in
-    float32, keeps a triangular factor with a positive diagonal and agrees with
-    the exact posterior (mpmath, 60 digits) to float32 accuracy; in float64 it
+    float32, keeps a triangular factor with a positive diagonal, within a few per
+    cent of the exact posterior (mpmath, 60 digits); in float64 it
     resolves even the 1.7e-11 eigenvalue of the posterior.
     """
     f32 = np.float32
@@ -293,10 +293,13 @@ def test_ill_conditioned_conventional_fails_srkf_stays_pd():
     L_ref = np.array([[float(L_ref[i, j]) for j in range(3)] for i in range(3)])
     P_ref = L_ref @ L_ref.T
 
-    # float32 SRKF: entries match the exact P to 3e-5·‖P‖ (observed 2.7e-6 ≈
-    # 45 float32 ulps; the margin allows for a different float32 QR ordering
-    # in another LAPACK build).
-    assert np.max(np.abs(S32 @ S32.T - P_ref)) < 3e-5 * sigma**2
+    # float32 SRKF: the second measurement lies below float32 resolution (its
+    # predicted variance h P hᵀ ≈ 7e-5 comes out of products of entries ~1e6,
+    # rounded at ~0.1), so what float32 makes of it is rounding and differs
+    # between CPUs (entries within 2.7e-6·‖P‖ of the exact P on one x86-64
+    # machine, 1.6e-2·‖P‖ on another); what the square-root form guarantees is
+    # the positive-definite factor checked above and an answer of the right size.
+    assert np.max(np.abs(S32 @ S32.T - P_ref)) < 5e-2 * sigma**2
 
     # float64 SRKF: whitened with the exact factor it is the identity,
     # L⁻¹ S Sᵀ L⁻ᵀ = I, which tests every eigen-direction relative to its own

@@ -64,6 +64,21 @@ def test_unconstrained_round_trip_and_errors():
         tuning.to_unconstrained(true, ("baro_bias_walk_mps_rthz",))  # zero in the true model
 
 
+def test_tied_fields_move_all_components_by_one_factor():
+    true = ig.true_noise(_spec())
+    base = true._replace(gps_sigma_ned_m=_f([1.0, 2.0, 4.0]))
+    th = tuning.to_unconstrained(base, ("gps_sigma_ned_m", "baro_sigma_m"), tied=("gps_sigma_ned_m",))
+    assert th["gps_sigma_ned_m"].shape == () and th["baro_sigma_m"].shape == ()
+    np.testing.assert_allclose(th["gps_sigma_ned_m"], np.log(2.0), rtol=1e-15)  # ln of the geometric mean
+    np.testing.assert_allclose(tuning.from_unconstrained(th, base).gps_sigma_ned_m, [1.0, 2.0, 4.0], rtol=1e-14)
+    moved = tuning.from_unconstrained({"gps_sigma_ned_m": th["gps_sigma_ned_m"] + np.log(3.0)}, base)
+    np.testing.assert_allclose(moved.gps_sigma_ned_m, [3.0, 6.0, 12.0], rtol=1e-14)
+    with pytest.raises(ValueError, match="tied fields must be among the tuned fields"):
+        tuning.to_unconstrained(base, ("baro_sigma_m",), tied=("gps_sigma_ned_m",))
+    with pytest.raises(ValueError, match=r"theta\['gps_sigma_ned_m'\] has shape \(2,\)"):
+        tuning.from_unconstrained({"gps_sigma_ned_m": jnp.zeros(2)}, base)
+
+
 @pytest.mark.parametrize("loss", [tuning.truth_loss, tuning.nll_loss])
 def test_loss_gradients_equal_central_differences(problems, loss):
     train, _ = problems
@@ -101,6 +116,25 @@ def test_lbfgs_nll_recovers_R_and_the_true_filters_rms(problems):
     rms = np.linalg.norm(tuning.corrected_rms(r.noise, test))
     assert rms_wrong > 1.5 * rms_true  # the start is genuinely bad
     assert rms < 1.05 * rms_true, (rms, rms_true)
+
+    # BHHH scoring finishes the fit: the maximum-likelihood estimate on the training draws has an NLL
+    # no larger than that of the true parameters, and the held-out RMS comes within 1 %
+    r2 = tuning.tune("nll", r.noise, train, fields=FIELDS, n_iter=20, method="bhhh")
+    nll = jax.jit(tuning.nll_loss)
+    nll_fit = float(nll(r2.theta, true, train))
+    nll_true = float(nll(tuning.to_unconstrained(true, FIELDS), true, train))
+    assert nll_fit <= nll_true < float(nll(r.theta, true, train))
+    assert np.linalg.norm(tuning.corrected_rms(r2.noise, test)) < 1.01 * rms_true
+    np.testing.assert_allclose(r2.noise.gps_sigma_ned_m, true.gps_sigma_ned_m, rtol=0.05)
+    # information equality at the optimum: the outer-product curvature of the DGPS σ block equals the
+    # loss' Hessian there (exact Hessian by AD, the other parameters held at the fit)
+    n_info = train.n_draws * train.data.z.shape[1]
+    hess = jax.hessian(lambda v: nll({**r2.theta, "gps_sigma_ned_m": v}, true, train))(r2.theta["gps_sigma_ned_m"])
+    std_hess = np.sqrt(np.diag(np.linalg.inv(np.asarray(hess) * n_info)))
+    cond_std = np.asarray(r2.theta_std["gps_sigma_ned_m"])  # marginal ≥ conditional
+    assert np.all(cond_std >= 0.8 * std_hess) and np.all(cond_std < 0.05), (cond_std, std_hess)
+    # the gyro white-noise density is not identified by 2-3 m DGPS innovations over 120 s
+    assert np.all(np.asarray(r2.theta_std["gyro_noise_radps_rthz"]) > 1.0)
 
 
 def test_lbfgs_truth_loss_reaches_the_true_filters_rms(problems):

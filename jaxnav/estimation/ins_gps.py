@@ -84,14 +84,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import earth
 from jaxnav.estimation import srkf
 from jaxnav.nav import baro as baro_mod
 from jaxnav.nav import error_model, gps, imu
 from jaxnav.nav.ins_montecarlo import KEY_IMU_ERRORS, KEY_IMU_NOISE, KEY_INITIAL_NAV, InsDrawSpec, draw_initial_nav
 from jaxnav.nav.strapdown import NavState, _ins_field, nav_errors, renormalize, strapdown_step
 from jaxnav.nav.trajectory import Trajectory
-from jaxnav.rotations import skew
 
 __all__ = [
     "N_STATES",

@@ -52,7 +52,7 @@ import numpy as np
 from jaxnav import earth, rotations
 from jaxnav.integrate import rk4_step
 from jaxnav.nav.sensors import ideal_imu_outputs
-from jaxnav.nav.strapdown import NavState, _check_nav, _check_seq, _f64
+from jaxnav.nav.strapdown import NavState, _check_seq, _f64
 
 __all__ = [
     "G0_MPS2",
