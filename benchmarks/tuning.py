@@ -65,7 +65,11 @@ def main():
     rms_true = float(np.linalg.norm(tuning.corrected_rms(true, p_test)))
     rms_wrong = float(np.linalg.norm(tuning.corrected_rms(wrong, p_test)))
     emit(what="baseline", heldout_rms_true_m=rms_true, heldout_rms_wrong_start_m=rms_wrong)
-    nll_train = jax.jit(lambda th, base: tuning.nll_loss(th, base, p_train, a.checkpoint))
+    nll_jit = jax.jit(tuning.nll_loss, static_argnums=3)  # the data as an argument, not a baked-in constant
+
+    def nll_train(th, base):
+        return nll_jit(th, base, p_train, a.checkpoint)
+
     nll_true = float(nll_train(tuning.to_unconstrained(true, FIELDS), true))
     emit(what="baseline_nll", train_nll_true=nll_true)
 

@@ -392,8 +392,10 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     if method == "bhhh":
         return _bhhh(theta, base, problem, n_iter, checkpoint_every)
 
-    @jax.jit
-    def step(theta, opt_state, idx):
+    # the draws and the base noise are arguments, not closed-over constants: a closure
+    # would bake the (GB-sized) training set into every compiled program
+    @functools.partial(jax.jit, static_argnums=5)
+    def step(theta, opt_state, idx, base, problem, checkpoint_every):
         sub = _take(problem, idx)
         value, grad = jax.value_and_grad(loss_fn)(theta, base, sub, checkpoint_every)
         with jax.numpy_dtype_promotion("standard"):
@@ -414,7 +416,7 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
             pos = 0
         idx = jnp.asarray(order[pos:pos + B], jnp.int64)
         pos += B
-        theta, opt_state, value = step(theta, opt_state, idx)
+        theta, opt_state, value = step(theta, opt_state, idx, base, problem, checkpoint_every)
         history[it] = float(value)
         if it == 0:
             compile_s = time.perf_counter() - t_start
@@ -463,8 +465,15 @@ def _bhhh(theta0: dict, base, problem, n_iter: int, checkpoint_every, tol: float
     """Full-batch BHHH scoring with Levenberg–Marquardt damping (see :func:`tune`)."""
     flat, unflat = _flattener(theta0)
     n_epochs = int(problem.data.z.shape[1])
-    scores = jax.jit(lambda th: _nll_per_draw(th, base, problem, checkpoint_every))
-    val = jax.jit(lambda th: nll_loss(th, base, problem, checkpoint_every))
+    # data as arguments (a closure would embed the training set in the programs as constants)
+    scores_fn = jax.jit(_nll_per_draw, static_argnums=3)
+    val_fn = jax.jit(nll_loss, static_argnums=3)
+
+    def scores(th):
+        return scores_fn(th, base, problem, checkpoint_every)
+
+    def val(th):
+        return val_fn(th, base, problem, checkpoint_every)
 
     def evaluate(x):
         fd, gd = scores(unflat(x))
@@ -519,8 +528,15 @@ def _lbfgs(loss_fn, theta0: dict, base, problem, n_iter: int, checkpoint_every, 
     """Full-batch L-BFGS with backtracking (see :func:`tune`); parameters flattened to one vector."""
     flat, unflat = _flattener(theta0)
 
-    vg = jax.jit(jax.value_and_grad(lambda th: loss_fn(th, base, problem, checkpoint_every)))
-    val = jax.jit(lambda th: loss_fn(th, base, problem, checkpoint_every))
+    # data as arguments (a closure would embed the training set in the programs as constants)
+    vg_fn = jax.jit(jax.value_and_grad(loss_fn), static_argnums=3)
+    val_fn = jax.jit(loss_fn, static_argnums=3)
+
+    def vg(th):
+        return vg_fn(th, base, problem, checkpoint_every)
+
+    def val(th):
+        return val_fn(th, base, problem, checkpoint_every)
     t_start = time.perf_counter()
     x = flat(theta0)
     f, g = vg(unflat(x))
