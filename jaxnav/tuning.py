@@ -218,13 +218,19 @@ def scale_noise(noise: ig.FilterNoise, factors: dict) -> ig.FilterNoise:
     return noise._replace(**{f: getattr(noise, f) * float(c) for f, c in factors.items()})
 
 
-def _batched_filter(noise, data, models, checkpoint_every):
-    def one(d, m):
-        return ig.run_ins_gps_filter(d, noise, form="covariance", update="standard", models=m,
-                                     checkpoint_every=checkpoint_every)
+def _filter_one(noise, d, m, checkpoint_every):
+    """The covariance-form filter on one draw ``d`` with its precomputed models ``m``."""
+    return ig.run_ins_gps_filter(d, noise, form="covariance", update="standard", models=m,
+                                 checkpoint_every=checkpoint_every)
 
-    t = jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape)
-    return jax.vmap(one)(data._replace(t_s=t), models)
+
+def _per_draw_times(data):
+    """``data`` with its shared time axis repeated per draw, so that vmap can map every field."""
+    return data._replace(t_s=jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape))
+
+
+def _batched_filter(noise, data, models, checkpoint_every):
+    return jax.vmap(lambda d, m: _filter_one(noise, d, m, checkpoint_every))(_per_draw_times(data), models)
 
 
 def truth_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoint_every: int | None = None):
@@ -449,16 +455,11 @@ def _flattener(theta0: dict):
 
 def _nll_per_draw(theta, base, problem, checkpoint_every):
     """Per-draw mean negative log-likelihood ℓ_d and its gradient g_d (one vmapped pass)."""
-    noise_of = functools.partial(from_unconstrained, base=base)
-
     def one(th, d, m):
-        res = ig.run_ins_gps_filter(d, noise_of(th), form="covariance", update="standard", models=m,
-                                    checkpoint_every=checkpoint_every)
-        return -jnp.mean(res.log_likelihood)
+        return -jnp.mean(_filter_one(from_unconstrained(th, base), d, m, checkpoint_every).log_likelihood)
 
-    data = problem.data
-    t = jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape)
-    return jax.vmap(jax.value_and_grad(one), in_axes=(None, 0, 0))(theta, data._replace(t_s=t), problem.models)
+    return jax.vmap(jax.value_and_grad(one), in_axes=(None, 0, 0))(theta, _per_draw_times(problem.data),
+                                                                   problem.models)  # fmt: skip
 
 
 def _bhhh(theta0: dict, base, problem, n_iter: int, checkpoint_every, tol: float = 1e-9) -> TuneResult:

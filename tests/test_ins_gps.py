@@ -1,7 +1,6 @@
 """The 22-state INS/DGPS filter: model matrices against independent derivations, the two filter forms
 against each other, and consistency (NEES/NIS) over Monte Carlo draws."""
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
