@@ -14,7 +14,13 @@ over all training draws), and the NLL fit of L-BFGS polished by BHHH scoring
 printed beside that of the true noise parameters: a fit whose NLL is above the
 truth's has not converged.
 
-    python benchmarks/tuning.py [--iters 100] [--batch 16] [--lbfgs-iters 25] [--bhhh-iters 20] [--checkpoint 24] [--train 256] [--test 128] [--time 600] [--only nll_lbfgs]
+With ``--linearisation common`` the L-BFGS and BHHH runs linearise every
+draw's filter alike, on the draws' mean models, so that one Riccati recursion
+serves all draws (``jaxnav.tuning.tune(..., linearisation="common")``)
+and the held-out RMS and training NLL of the fits are still those of the
+per-draw filter; the cost of one full-batch gradient is printed for both.
+
+    python benchmarks/tuning.py [--iters 100] [--batch 16] [--lbfgs-iters 25] [--bhhh-iters 20] [--checkpoint 24] [--train 256] [--test 128] [--time 600] [--only nll_lbfgs] [--linearisation common]
 """
 
 import argparse
@@ -45,6 +51,9 @@ def main():
     ap.add_argument("--bhhh-iters", type=int, default=20)
     ap.add_argument("--only", choices=("all", "nll_lbfgs"), default="all",
                     help="nll_lbfgs: only the NLL L-BFGS fit and its BHHH polish")
+    ap.add_argument("--linearisation", choices=("per_draw", "common"), default="per_draw",
+                    help="common: the L-BFGS and BHHH runs with all draws on their mean models, one Riccati "
+                         "recursion (jaxnav.tuning, linearisation='common'); Adam is skipped")
     ap.add_argument("--checkpoint", type=int, default=24, help="remat block (epochs) of the L-BFGS runs")
     ap.add_argument("--train", type=int, default=256)
     ap.add_argument("--test", type=int, default=128)
@@ -85,19 +94,22 @@ def main():
              baro_sigma_ratio=round(float(r.noise.baro_sigma_m / true.baro_sigma_m), 4),
              loss_first=float(r.loss_history[0]), loss_last=float(r.loss_history[-1]), **extra)
 
-    runs = [] if a.only != "all" else [(loss, "adam", a.iters, a.batch) for loss in ("truth", "nll")]
+    common = a.linearisation == "common"
+    runs = [] if a.only != "all" or common else [(loss, "adam", a.iters, a.batch) for loss in ("truth", "nll")]
     runs += [(loss, "lbfgs", a.lbfgs_iters, None) for loss in (("truth", "nll") if a.only == "all" else ("nll",))]
     for loss, method, iters, batch in runs:
         # the line search keeps several full-batch evaluations alive: rematerialise the scan in blocks
-        ck = a.checkpoint if method == "lbfgs" else None
+        # (the common-model filter keeps only the (D, 22) states per epoch: no remat needed)
+        ck = a.checkpoint if method == "lbfgs" and not common else None
         r = tuning.tune(loss, wrong, p_train, fields=FIELDS, n_iter=iters, batch_size=batch, method=method,
-                        checkpoint_every=ck)
-        report(f"tune_{loss}_{method}", r, iters, batch, r.wall_s, r.compile_s, loss)
+                        checkpoint_every=ck, linearisation=a.linearisation)
+        tag = "_common" if common else ""
+        report(f"tune_{loss}_{method}{tag}", r, len(r.loss_history), batch, r.wall_s, r.compile_s, loss)
         if loss == "nll" and method == "lbfgs" and a.bhhh_iters > 0:
             # polish the L-BFGS fit with BHHH scoring (started from where L-BFGS stopped)
             rb = tuning.tune("nll", r.noise, p_train, fields=FIELDS, n_iter=a.bhhh_iters, method="bhhh",
-                             checkpoint_every=a.checkpoint)
-            report("tune_nll_lbfgs_then_bhhh", rb, f"{iters}+{len(rb.loss_history)}", None,
+                             checkpoint_every=None if common else a.checkpoint, linearisation=a.linearisation)
+            report(f"tune_nll_lbfgs_then_bhhh{tag}", rb, f"{len(r.loss_history)}+{len(rb.loss_history)}", None,
                    r.wall_s + rb.wall_s, r.compile_s + rb.compile_s, "nll")
             std = {k: np.round(np.asarray(v), 3).tolist() for k, v in rb.theta_std.items()}
             ratio = {k: np.round(np.asarray(getattr(rb.noise, k)) / np.asarray(getattr(true, k)), 3).tolist()
@@ -105,14 +117,15 @@ def main():
             emit(what="bhhh_fit", fitted_over_true=ratio, theta_std=std)
     # cost of one full-batch gradient (all training draws), for reference
     theta = tuning.to_unconstrained(wrong, FIELDS)
-    g = jax.jit(jax.value_and_grad(tuning.nll_loss))
-    jax.block_until_ready(g(theta, wrong, p_train))
-    times = []
-    for _ in range(3):
-        t = time.perf_counter()
-        jax.block_until_ready(g(theta, wrong, p_train))
-        times.append(time.perf_counter() - t)
-    emit(what="full_batch_gradient", draws=a.train, median_s=round(float(np.median(times)), 2))
+    for lin in ("per_draw", "common") if common else ("per_draw",):
+        g = jax.jit(jax.value_and_grad(tuning.nll_loss), static_argnums=(3, 4))
+        jax.block_until_ready(g(theta, wrong, p_train, None, lin))
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            jax.block_until_ready(g(theta, wrong, p_train, None, lin))
+            times.append(time.perf_counter() - t)
+        emit(what="full_batch_gradient", linearisation=lin, draws=a.train, median_s=round(float(np.median(times)), 3))
 
 
 if __name__ == "__main__":

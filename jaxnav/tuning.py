@@ -22,7 +22,11 @@ of :class:`jaxnav.estimation.ins_gps.FilterNoise` (positivity for free; a
 not depend on θ and are computed once (:func:`prepare`); each iteration
 runs only the covariance recursion (``form="covariance"``,
 ``update="standard"``) vmapped over a mini-batch of draws, under
-``jax.value_and_grad`` with optional ``jax.checkpoint`` blocks.
+``jax.value_and_grad`` with optional ``jax.checkpoint`` blocks. With
+``linearisation="common"`` every draw's filter uses the draws' mean Φ and Γ,
+so one Riccati recursion (it does not depend on the measurements) serves
+all draws and only the state recursion runs per draw: many times cheaper,
+an approximation to be judged with the per-draw filter afterwards.
 
 :func:`error_budget` differentiates a Monte Carlo RMS error with respect to
 scale factors λ_g on groups of sensor-error standard deviations (the draws
@@ -56,6 +60,7 @@ __all__ = [
     "nll_loss",
     "corrected_rms",
     "tune",
+    "LINEARISATIONS",
     "BUDGET_GROUPS",
     "error_budget",
 ]
@@ -73,10 +78,14 @@ class TuningProblem(NamedTuple):
     Attributes:
         data: :class:`~jaxnav.estimation.ins_gps.FusionData` with a leading draw axis (``t_s`` shared).
         models: :class:`~jaxnav.estimation.ins_gps.FilterModels` with a leading draw axis.
+        reference: the mean of ``models`` over the draws (no draw axis), the
+            common models of ``linearisation="common"``; None: computed from
+            the draws at hand when needed.
     """
 
     data: ig.FusionData
     models: ig.FilterModels
+    reference: ig.FilterModels | None = None
 
     @property
     def n_draws(self) -> int:
@@ -112,7 +121,8 @@ class TuneResult(NamedTuple):
 def prepare(data: ig.FusionData) -> TuningProblem:
     """Precompute Φ_k and the unit-PSD Q_d roots of every draw (:func:`jaxnav.estimation.ins_gps.precompute_models`).
 
-    Memory: D·N·22·61 float64 (≈ 1.6 GB for 256 draws of 600 epochs).
+    Memory: D·N·22·61 float64 (≈ 1.6 GB for 256 draws of 600 epochs), plus
+    their mean over the draws (the common models of ``linearisation="common"``).
 
     Args:
         data: :class:`~jaxnav.estimation.ins_gps.FusionData` with a draw axis
@@ -125,7 +135,8 @@ def prepare(data: ig.FusionData) -> TuningProblem:
         raise ValueError("prepare: data must be a FusionData with a leading draw axis (from simulate_fusion_draws)")
     t = jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape)
     models = jax.jit(jax.vmap(ig.precompute_models))(data._replace(t_s=t))
-    return TuningProblem(data, models)
+    reference = jax.jit(lambda m: jax.tree.map(lambda a: jnp.mean(a, axis=0), m))(models)
+    return TuningProblem(data, models, reference)
 
 
 def _check_fields(func: str, fields) -> tuple[str, ...]:
@@ -229,11 +240,27 @@ def _per_draw_times(data):
     return data._replace(t_s=jnp.broadcast_to(data.t_s, (data.z.shape[0],) + data.t_s.shape))
 
 
-def _batched_filter(noise, data, models, checkpoint_every):
+LINEARISATIONS = ("per_draw", "common")
+"""How the losses linearise the filter over the draws: each draw about its own INS solution (its own
+Riccati recursion), or all draws alike about their mean models (one Riccati recursion,
+:func:`jaxnav.estimation.ins_gps.run_common_model_filter`)."""
+
+
+def _check_linearisation(func: str, linearisation) -> str:
+    if linearisation not in LINEARISATIONS:
+        raise ValueError(f"{func}: linearisation must be one of {LINEARISATIONS}, got {linearisation!r}")
+    return linearisation
+
+
+def _batched_filter(noise, data, models, checkpoint_every, linearisation="per_draw", reference=None):
+    if linearisation == "common":
+        return ig.run_common_model_filter(data, noise, models, reference=reference,
+                                               checkpoint_every=checkpoint_every)
     return jax.vmap(lambda d, m: _filter_one(noise, d, m, checkpoint_every))(_per_draw_times(data), models)
 
 
-def truth_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoint_every: int | None = None):
+def truth_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoint_every: int | None = None,
+               linearisation: str = "per_draw"):
     """L_a: RMS corrected position error [m] over the draws and epochs k ≥ 1 (module docstring).
 
     The corrected position error of the feed-forward correction is
@@ -245,16 +272,22 @@ def truth_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkp
         base: values of the untuned fields.
         problem: :class:`TuningProblem`.
         checkpoint_every: optional remat block length (divides N).
+        linearisation: ``"per_draw"`` (each draw's own filter) or ``"common"`` (all
+            draws on their mean models, one Riccati recursion:
+            :func:`~jaxnav.estimation.ins_gps.run_common_model_filter`).
 
     Returns:
         scalar RMS [m].
     """
-    res = _batched_filter(from_unconstrained(theta, base), problem.data, problem.models, checkpoint_every)
+    linearisation = _check_linearisation("truth_loss", linearisation)
+    res = _batched_filter(from_unconstrained(theta, base), problem.data, problem.models, checkpoint_every,
+                          linearisation, problem.reference)
     err = problem.data.truth_state[:, 1:, ig.POS] - res.x[:, 1:, ig.POS]
     return jnp.sqrt(jnp.mean(jnp.sum(err * err, axis=-1)))
 
 
-def nll_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoint_every: int | None = None):
+def nll_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoint_every: int | None = None,
+             linearisation: str = "per_draw"):
     """L_b: mean negative innovation log-likelihood per epoch and draw (module docstring).
 
     Args:
@@ -262,11 +295,14 @@ def nll_loss(theta: dict, base: ig.FilterNoise, problem: TuningProblem, checkpoi
         base: values of the untuned fields.
         problem: :class:`TuningProblem`.
         checkpoint_every: optional remat block length.
+        linearisation: ``"per_draw"`` or ``"common"`` (as in :func:`truth_loss`).
 
     Returns:
         scalar −mean ln N(ν; 0, C).
     """
-    res = _batched_filter(from_unconstrained(theta, base), problem.data, problem.models, checkpoint_every)
+    linearisation = _check_linearisation("nll_loss", linearisation)
+    res = _batched_filter(from_unconstrained(theta, base), problem.data, problem.models, checkpoint_every,
+                          linearisation, problem.reference)
     return -jnp.mean(res.log_likelihood)
 
 
@@ -294,13 +330,13 @@ def _take(problem: TuningProblem, idx) -> TuningProblem:
     data = problem.data
     sub = jax.tree.map(lambda a: jnp.take(a, idx, axis=0), data._replace(t_s=None))
     models = jax.tree.map(lambda a: jnp.take(a, idx, axis=0), problem.models)
-    return TuningProblem(sub._replace(t_s=data.t_s), models)
+    return TuningProblem(sub._replace(t_s=data.t_s), models, problem.reference)
 
 
 def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *, fields: Sequence[str],
          n_iter: int = 100, batch_size: int | None = None, method: str = "adam",
          optimizer: optax.GradientTransformation | None = None, seed: int = 0,
-         checkpoint_every: int | None = None, tied: Sequence[str] = ()) -> TuneResult:
+         checkpoint_every: int | None = None, tied: Sequence[str] = (), linearisation: str = "per_draw") -> TuneResult:
     """Fit the tuned fields of the filter's noise parameters by gradient descent (optax).
 
     ``method="adam"``: each iteration evaluates ``loss`` and its gradient on a
@@ -331,6 +367,17 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     (``theta_std``, √diag (D N H)⁻¹), which show which noise parameters the
     innovations identify at all.
 
+    ``linearisation="common"`` runs the built-in losses with every draw's
+    filter linearised alike, on the draws' mean Φ and Γ
+    (:func:`~jaxnav.estimation.ins_gps.run_common_model_filter`; the draws
+    fly one trajectory and differ only by their INS errors), so one Riccati
+    recursion serves all draws. A full-batch value-and-gradient then costs
+    about one draw's recursion plus D small matrix products per epoch instead
+    of D recursions, at the price of an approximation (exact when the draws
+    share their models); judge the result with the per-draw filter
+    (:func:`corrected_rms`). BHHH's per-draw scores are then forward-mode
+    derivatives (``jax.jacfwd``, one tangent per tuned number).
+
     ``method="lbfgs"``: full-batch L-BFGS (two-loop recursion with memory 10,
     initial scaling γ = sᵀy / yᵀy; Nocedal & Wright, *Numerical Optimization*,
     2nd ed., Alg. 7.4) with a backtracking Armijo line search (Alg. 3.1,
@@ -356,17 +403,23 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
         tied: tuned fields whose components share one common factor
             (:func:`to_unconstrained`); e.g. the per-axis IMU noise densities of
             a triad whose axes are alike: fewer, better identified parameters.
+        linearisation: ``"per_draw"`` (default) or ``"common"`` (built-in losses only;
+            every draw must have the same measurement mask).
 
     Returns:
         :class:`TuneResult`.
     """
     fields = _check_fields("tune", fields)
     tied = _check_tied("tune", fields, tied)
+    linearisation = _check_linearisation("tune", linearisation)
     if isinstance(loss, str):
         if loss not in ("truth", "nll"):
             raise ValueError(f"tune: loss must be 'truth', 'nll' or a callable, got {loss!r}")
-        loss_fn = truth_loss if loss == "truth" else nll_loss
+        loss_fn = functools.partial(truth_loss if loss == "truth" else nll_loss, linearisation=linearisation)
     elif callable(loss):
+        if linearisation != "per_draw":
+            raise ValueError(f"tune: linearisation={linearisation!r} applies to the built-in losses 'truth' and 'nll'; "
+                             "a callable loss runs its own filter")
         loss_fn = loss
     else:
         raise ValueError(f"tune: loss must be 'truth', 'nll' or a callable, got {type(loss).__name__}")
@@ -382,6 +435,12 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     B = D if batch_size is None else batch_size
     if isinstance(B, bool) or not isinstance(B, int) or not 1 <= B <= D:
         raise ValueError(f"tune: batch_size must be None or an int in [1, {D}], got {batch_size!r}")
+    if linearisation == "common":
+        mask = np.asarray(problem.data.mask)
+        differ = np.any(mask != mask[:1], axis=(1, 2))
+        if np.any(differ):
+            raise ValueError(f"tune: linearisation='common' needs the same measurement mask in every draw; draw "
+                             f"{int(np.argmax(differ))} differs from draw 0 (use linearisation='per_draw')")
     theta = to_unconstrained(noise0, fields, tied)
     base = noise0
     if optimizer is None:
@@ -396,7 +455,7 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     if method == "lbfgs":
         return _lbfgs(loss_fn, theta, base, problem, n_iter, checkpoint_every)
     if method == "bhhh":
-        return _bhhh(theta, base, problem, n_iter, checkpoint_every)
+        return _bhhh(theta, base, problem, n_iter, checkpoint_every, linearisation)
 
     # the draws and the base noise are arguments, not closed-over constants: a closure
     # would bake the (GB-sized) training set into every compiled program
@@ -462,13 +521,26 @@ def _nll_per_draw(theta, base, problem, checkpoint_every):
                                                                    problem.models)  # fmt: skip
 
 
-def _bhhh(theta0: dict, base, problem, n_iter: int, checkpoint_every, tol: float = 1e-9) -> TuneResult:
+def _nll_per_draw_common(theta, base, problem, checkpoint_every):
+    """As :func:`_nll_per_draw` on the common models; the scores by forward mode (one tangent per tuned number)."""
+    def per_draw(th):
+        res = ig.run_common_model_filter(problem.data, from_unconstrained(th, base), problem.models,
+                                              reference=problem.reference, checkpoint_every=checkpoint_every)
+        ell = -jnp.mean(res.log_likelihood, axis=1)
+        return ell, ell
+
+    jac, ell = jax.jacfwd(per_draw, has_aux=True)(theta)
+    return ell, jac
+
+
+def _bhhh(theta0: dict, base, problem, n_iter: int, checkpoint_every, linearisation: str = "per_draw",
+          tol: float = 1e-9) -> TuneResult:
     """Full-batch BHHH scoring with Levenberg–Marquardt damping (see :func:`tune`)."""
     flat, unflat = _flattener(theta0)
     n_epochs = int(problem.data.z.shape[1])
     # data as arguments (a closure would embed the training set in the programs as constants)
-    scores_fn = jax.jit(_nll_per_draw, static_argnums=3)
-    val_fn = jax.jit(nll_loss, static_argnums=3)
+    scores_fn = jax.jit(_nll_per_draw_common if linearisation == "common" else _nll_per_draw, static_argnums=3)
+    val_fn = jax.jit(functools.partial(nll_loss, linearisation=linearisation), static_argnums=3)
 
     def scores(th):
         return scores_fn(th, base, problem, checkpoint_every)

@@ -174,6 +174,99 @@ def test_tune_rejects_bad_arguments(problems):
         tuning.tune("nll", true, train, fields=FIELDS, method="sgd")
 
 
+# --- all draws linearised alike: one Riccati recursion ---------------------------------
+
+
+def test_common_model_filter_equals_the_per_draw_filters_when_the_draws_share_their_models(problems):
+    """With every draw given draw 0's Φ and Γ the per-draw Riccati recursions are identical, so the
+    common-model filter must reproduce each draw's own filter (states, covariance, NIS, log-likelihood)."""
+    train, _ = problems
+    sub = tuning._take(train, jnp.arange(6))
+    common = jax.tree.map(lambda a: jnp.broadcast_to(a[:1], a.shape), sub.models)
+    noise = tuning.scale_noise(ig.true_noise(_spec()), {"gps_sigma_ned_m": 1.7})
+    own = tuning._batched_filter(noise, sub.data, common, None)
+    shared = ig.run_common_model_filter(sub.data, noise, common)
+    np.testing.assert_allclose(shared.x, own.x, rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(own.x))))
+    for i in range(6):
+        np.testing.assert_allclose(shared.P, own.P[i], rtol=1e-12, atol=1e-15 * float(jnp.max(own.P)))
+    np.testing.assert_allclose(shared.log_likelihood, own.log_likelihood, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(shared.nis, own.nis, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(shared.dof, own.dof[0])
+
+
+def test_common_model_losses_approximate_the_per_draw_losses_with_exact_gradients(problems):
+    """With each draw's own models: the common-model NLL is within 1e-4 (relative) of the per-draw NLL and
+    the truth loss within 1 %; gradients equal central differences of these losses; BHHH's forward-mode
+    per-draw scores equal central differences of the per-draw NLLs."""
+    train, _ = problems
+    small = tuning._take(train, jnp.arange(8))
+    base = tuning.scale_noise(ig.true_noise(_spec()), {"gps_sigma_ned_m": 1.7, "accel_noise_mps2_rthz": 0.5})
+    th = tuning.to_unconstrained(base, ("gps_sigma_ned_m", "baro_sigma_m"))
+    for loss, rtol in ((tuning.nll_loss, 1e-4), (tuning.truth_loss, 1e-2)):
+        f = jax.jit(lambda t, lf=loss: lf(t, base, small, None, "common"))
+        exact = float(jax.jit(lambda t, lf=loss: lf(t, base, small))(th))
+        np.testing.assert_allclose(float(f(th)), exact, rtol=rtol)
+        g = jax.jit(jax.grad(lambda t, lf=loss: lf(t, base, small, None, "common")))(th)
+        h = 1e-5
+        for i in range(3):
+            e = jnp.zeros(3).at[i].set(h)
+            fd = (f(dict(th, gps_sigma_ned_m=th["gps_sigma_ned_m"] + e))
+                  - f(dict(th, gps_sigma_ned_m=th["gps_sigma_ned_m"] - e))) / (2 * h)
+            np.testing.assert_allclose(float(g["gps_sigma_ned_m"][i]), float(fd), rtol=1e-5, atol=1e-9)
+    ell, scores = jax.jit(tuning._nll_per_draw_common, static_argnums=3)(th, base, small, None)
+
+    def per_draw(t):
+        res = ig.run_common_model_filter(small.data, tuning.from_unconstrained(t, base), small.models,
+                                              reference=small.reference)  # the mean models of all 48 draws
+        return -jnp.mean(res.log_likelihood, axis=1)
+
+    np.testing.assert_allclose(ell, jax.jit(per_draw)(th), rtol=1e-13)
+    h = 1e-5
+    fd = (jax.jit(per_draw)(dict(th, baro_sigma_m=th["baro_sigma_m"] + h))
+          - jax.jit(per_draw)(dict(th, baro_sigma_m=th["baro_sigma_m"] - h))) / (2 * h)
+    np.testing.assert_allclose(scores["baro_sigma_m"], fd, rtol=1e-5, atol=1e-9)
+
+
+def test_lbfgs_nll_on_common_models_reaches_the_true_filters_rms(problems):
+    """The L-BFGS + BHHH fit of the NLL test above on the common models; judged by the per-draw filter."""
+    train, test = problems
+    true, wrong = _start()
+    r = tuning.tune("nll", wrong, train, fields=FIELDS, n_iter=20, method="lbfgs", linearisation="common")
+    r2 = tuning.tune("nll", r.noise, train, fields=FIELDS, n_iter=20, method="bhhh", linearisation="common")
+    np.testing.assert_allclose(r2.noise.gps_sigma_ned_m, true.gps_sigma_ned_m, rtol=0.05)
+    np.testing.assert_allclose(r2.noise.baro_sigma_m, true.baro_sigma_m, rtol=0.10)
+    rms_true = np.linalg.norm(tuning.corrected_rms(true, test))
+    assert np.linalg.norm(tuning.corrected_rms(r2.noise, test)) < 1.01 * rms_true
+    # judged by the per-draw filter's NLL on the training draws: within 1e-3 (relative) of the per-draw
+    # maximum-likelihood fit (measured 6.6e-4; the approximation shows here, on 120 s with large INS errors:
+    # this NLL is a little above the true parameters' one, 8.5222 against 8.5180)
+    nll = jax.jit(tuning.nll_loss)
+    per_draw_fit = tuning.tune("nll", r2.noise, train, fields=FIELDS, n_iter=20, method="bhhh")
+    nll_common_fit = float(nll(tuning.to_unconstrained(r2.noise, FIELDS), true, train))
+    nll_mle = float(nll(per_draw_fit.theta, true, train))
+    nll_true = float(nll(tuning.to_unconstrained(true, FIELDS), true, train))
+    assert nll_mle <= nll_common_fit < nll_mle + 1e-3 * abs(nll_mle), (nll_mle, nll_common_fit, nll_true)
+    assert nll_true < float(nll(r.theta, true, train))  # and the L-BFGS start of BHHH was worse than the truth
+
+
+def test_common_models_reject_draws_with_different_masks_and_bad_arguments(problems):
+    train, _ = problems
+    true = ig.true_noise(_spec())
+    sub = tuning._take(train, jnp.arange(3))
+    bad_mask = sub.data.mask.at[1, 5, 0].set(~sub.data.mask[1, 5, 0])
+    odd = tuning.TuningProblem(sub.data._replace(mask=bad_mask), sub.models)
+    with pytest.raises(ValueError, match="draw 1 differs from draw 0"):
+        tuning.tune("nll", true, odd, fields=FIELDS, linearisation="common")
+    with pytest.raises(ValueError, match="draw 1 differs from draw 0"):
+        ig.run_common_model_filter(odd.data, true, odd.models)
+    with pytest.raises(ValueError, match="linearisation must be one of"):
+        tuning.tune("nll", true, sub, fields=FIELDS, linearisation="mean")
+    with pytest.raises(ValueError, match="callable loss"):
+        tuning.tune(lambda *a: 0.0, true, sub, fields=FIELDS, linearisation="common")
+    with pytest.raises(ValueError, match="reference"):
+        ig.run_common_model_filter(sub.data, true, sub.models, reference=3)
+
+
 @pytest.fixture(scope="module")
 def short():
     start = tj.KinematicState(*(_f(x) for x in (0.6, 0.3, 1000.0, 200.0, 0.3, 0.0, 0.0)))

@@ -124,6 +124,7 @@ __all__ = [
     "simulate_fusion_draw",
     "simulate_fusion_draws",
     "run_ins_gps_filter",
+    "run_common_model_filter",
     "nees",
     "chi2_bounds",
 ]
@@ -727,6 +728,23 @@ def precompute_models(data: FusionData) -> FilterModels:
     return FilterModels(*jax.vmap(one)(navs, data.means))
 
 
+def _scan_epochs(step, carry0, xs, n: int, checkpoint_every: int | None):
+    """The stacked outputs of ``lax.scan(step, carry0, xs)`` over n epochs; with ``checkpoint_every = B`` the scan
+    runs in blocks of B epochs rematerialised under ``jax.grad`` (``jax.checkpoint``: reverse mode stores the
+    carry at block boundaries only)."""
+    if checkpoint_every is None:
+        return jax.lax.scan(step, carry0, xs)[1]
+    B = checkpoint_every
+    blocks = jax.tree_util.tree_map(lambda a: a.reshape((n // B, B) + a.shape[1:]), xs)
+
+    @jax.checkpoint
+    def block(carry, bx):
+        return jax.lax.scan(step, carry, bx)
+
+    outs = jax.lax.scan(block, carry0, blocks)[1]
+    return jax.tree_util.tree_map(lambda a: a.reshape((n,) + a.shape[2:]), outs)
+
+
 def run_ins_gps_filter(data: FusionData, noise: FilterNoise, *, form: str = "sqrt", checkpoint_every: int | None = None,
                        models: FilterModels | None = None, update: str = "joseph") -> FusionResult:
     """Run the 22-state filter over one draw's epochs (one ``lax.scan``; vmap it over draws).
@@ -824,18 +842,7 @@ def run_ins_gps_filter(data: FusionData, noise: FilterNoise, *, form: str = "sqr
                 f"({N}, {N_STATES}, {N_STATES}), got {getattr(getattr(models, 'Phi', None), 'shape', type(models).__name__)}"
             )
         xs = (models, data.z, data.mask)
-    if checkpoint_every is None:
-        _, (x_h, M_h, nis, dof, ll) = jax.lax.scan(step, (x0, M0), xs)
-    else:
-        B = checkpoint_every
-        blocks = jax.tree_util.tree_map(lambda a: a.reshape((N // B, B) + a.shape[1:]), xs)
-
-        @jax.checkpoint
-        def block(carry, bx):
-            return jax.lax.scan(step, carry, bx)
-
-        _, outs = jax.lax.scan(block, (x0, M0), blocks)
-        x_h, M_h, nis, dof, ll = jax.tree_util.tree_map(lambda a: a.reshape((N,) + a.shape[2:]), outs)
+    x_h, M_h, nis, dof, ll = _scan_epochs(step, (x0, M0), xs, N, checkpoint_every)
     P_h = jnp.matmul(M_h, jnp.swapaxes(M_h, -1, -2)) if form == "sqrt" else M_h
     return FusionResult(
         x=jnp.concatenate([x0[None], x_h], axis=0),
@@ -844,6 +851,127 @@ def run_ins_gps_filter(data: FusionData, noise: FilterNoise, *, form: str = "sqr
         dof=dof,
         log_likelihood=ll,
     )
+
+
+def run_common_model_filter(data: FusionData, noise: FilterNoise, models: FilterModels, *,
+                            reference: int | FilterModels | None = None,
+                            checkpoint_every: int | None = None) -> FusionResult:
+    """The covariance-form 22-state filter over D draws at once, all linearised alike: one Riccati recursion.
+
+    Each draw's filter is linearised about that draw's indicated navigation
+    state (its Φ_{d,k} and Γ_{d,k}, :func:`precompute_models`); the draws of one
+    scenario fly the same trajectory and differ only by their INS errors, a
+    small relative difference in those matrices. This filter gives every
+    draw the same reference models (by default the mean over the draws of
+    Φ_{d,k} and Γ_{d,k}, about which the draws' first-order differences
+    cancel on average). With common models the covariance P_k, the gain K_k
+    and the innovation covariance C_k do not depend on the measurements
+    (Grewal & Andrews, *Kalman Filtering*, 4th ed., §5.2: the Riccati
+    recursion can be computed offline), so they are computed once and applied
+    to every draw: x̂⁻ = Φ_k x̂, x̂ = x̂⁻ + K_k (z_{d,k} − H x̂⁻), with each
+    draw's NIS and ln N(ν; 0, C_k). Time update P⁻ = Φ P Φᵀ + Γ Γᵀ,
+    measurement update P − K H P (the ``update="standard"`` form of
+    :func:`run_ins_gps_filter`).
+
+    What it is for: the D-fold Riccati recursion dominates the cost of
+    tuning the noise parameters (:mod:`jaxnav.tuning`, ``linearisation="common"``);
+    with common models one value-and-gradient costs about one draw's
+    recursion plus D small matrix products per epoch. It is an
+    approximation of the per-draw filters — equal to them when the draws
+    have the same models — so a tuned result should be judged with the
+    per-draw filter (as :func:`jaxnav.tuning.corrected_rms` does).
+
+    Args:
+        data: :class:`FusionData` with a leading draw axis on every field but
+            ``t_s`` (shared); every draw must have the same measurement mask
+            (checked when the mask is concrete).
+        noise: :class:`FilterNoise`.
+        models: :class:`FilterModels` with the same leading draw axis
+            (:func:`precompute_models`, vmapped).
+        reference: the common models: None (default) for the mean of
+            ``models`` over the draws, an int for that draw's models, or a
+            :class:`FilterModels` without draw axis (e.g. a mean computed once;
+            :func:`jaxnav.tuning.prepare` stores one).
+        checkpoint_every: None or a static int dividing N: the scan in blocks
+            rematerialised under ``jax.grad`` (as in :func:`run_ins_gps_filter`).
+
+    Returns:
+        :class:`FusionResult` with x (D, N+1, 22), nis and log_likelihood
+        (D, N), and the common P (N+1, 22, 22) and dof (N,).
+    """
+    where = "run_common_model_filter"
+    if not isinstance(data, FusionData) or data.z.ndim != 3 or data.z.shape[-1] != N_MEAS:
+        raise ValueError(f"{where}: data must be a FusionData with a leading draw axis, z of shape (D, N, {N_MEAS}); "
+                         f"got z of shape {getattr(getattr(data, 'z', None), 'shape', None)}")
+    noise = _check_noise(where, noise)
+    D, N = data.z.shape[:2]
+    if not isinstance(models, FilterModels) or models.Phi.shape != (D, N, N_STATES, N_STATES):
+        raise ValueError(
+            f"{where}: models must be a FilterModels with Phi of shape ({D}, {N}, {N_STATES}, {N_STATES}), "
+            f"got {getattr(getattr(models, 'Phi', None), 'shape', type(models).__name__)}"
+        )
+    if reference is None:
+        ref = FilterModels(jnp.mean(_f64(models.Phi), axis=0), jnp.mean(_f64(models.Gamma_unit), axis=0))
+    elif isinstance(reference, FilterModels):
+        if reference.Phi.shape != (N, N_STATES, N_STATES) or reference.Gamma_unit.shape != models.Gamma_unit.shape[1:]:
+            raise ValueError(f"{where}: reference models must have Phi of shape ({N}, {N_STATES}, {N_STATES}) "
+                             f"(no draw axis), got {reference.Phi.shape}")
+        ref = reference
+    elif isinstance(reference, int) and not isinstance(reference, bool) and 0 <= reference < D:
+        ref = FilterModels(models.Phi[reference], models.Gamma_unit[reference])
+    else:
+        raise ValueError(f"{where}: reference must be None, a FilterModels or an int in [0, {D}), got {reference!r}")
+    if checkpoint_every is not None and (isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int)
+                                         or checkpoint_every < 1 or N % checkpoint_every):
+        raise ValueError(f"{where}: checkpoint_every must be None or an int >= 1 dividing N={N}, "
+                         f"got {checkpoint_every!r}")
+    try:
+        m = np.asarray(data.mask)
+    except jax.errors.TracerArrayConversionError:  # under jit: the caller checks (jaxnav.tuning.tune does)
+        m = None
+    if m is not None:
+        differ = np.any(m != m[:1], axis=(1, 2))
+        if np.any(differ):
+            raise ValueError(f"{where}: every draw must have the same measurement mask; "
+                             f"draw {int(np.argmax(differ))} differs from draw 0")
+    psd = _psd(noise)
+    H = measurement_matrix()
+    R_sqrt = measurement_noise_sqrt(noise)
+    P0 = initial_covariance(noise)
+    # √psd with a zero derivative at psd = 0 (untuned zero densities): forward mode (jacfwd) would
+    # otherwise carry inf · 0 = NaN tangents into every state
+    pos = psd > 0
+    sqrt_psd3 = jnp.tile(jnp.where(pos, jnp.sqrt(jnp.where(pos, psd, 1.0)), 0.0), len(_GL3_NODES))
+    log2pi = math.log(2.0 * math.pi)
+
+    def step(carry, xs):
+        X, P = carry  # X: (D, 22) the draws' estimates; P: (22, 22) common
+        Z_k, Phi, Gu, mask = xs
+        Gam = Gu * sqrt_psd3[None, :]
+        P_p = Phi @ P @ Phi.T + Gam @ Gam.T
+        H_m, R_m, _ = _masked(H, R_sqrt, jnp.zeros(N_MEAS, _F), mask)
+        PHt = P_p @ H_m.T
+        C = H_m @ PHt + R_m @ R_m.T
+        L = jnp.linalg.cholesky(C)
+        K = jax.scipy.linalg.cho_solve((L, True), PHt.T).T
+        P_n = P_p - K @ PHt.T
+        P_n = 0.5 * (P_n + P_n.T)
+        X_p = X @ Phi.T
+        Nu = Z_k * mask.astype(_F)[None, :] - X_p @ H_m.T  # (D, m)
+        Nu_w = jax.scipy.linalg.solve_triangular(L, Nu.T, lower=True).T
+        X_n = X_p + Nu @ K.T
+        nis = jnp.sum(Nu_w * Nu_w, axis=-1)
+        dof = jnp.sum(mask.astype(_F))
+        log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(L)))
+        ll = -0.5 * (nis + log_det + dof * log2pi)
+        return (X_n, P_n), (X_n, P_n, nis, dof, ll)
+
+    xs = (jnp.swapaxes(_f64(data.z), 0, 1), _f64(ref.Phi), _f64(ref.Gamma_unit), data.mask[0])
+    carry0 = (jnp.zeros((D, N_STATES), _F), P0)
+    X_h, P_h, nis, dof, ll = _scan_epochs(step, carry0, xs, N, checkpoint_every)
+    x = jnp.concatenate([jnp.zeros((1, D, N_STATES), _F), X_h], axis=0)
+    return FusionResult(x=jnp.swapaxes(x, 0, 1), P=jnp.concatenate([P0[None], P_h], axis=0), nis=nis.T, dof=dof,
+                        log_likelihood=ll.T)
 
 
 # ---------------------------------------------------------------------------
