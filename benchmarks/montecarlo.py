@@ -39,6 +39,10 @@ import time
 
 
 def _child(opts) -> None:
+    import faulthandler
+
+    # a child that stops making progress leaves its Python stacks on stderr (relayed by the parent on a timeout)
+    faulthandler.dump_traceback_later(opts.stack_dump_s, repeat=True)
     import jax
 
     jax.config.update("jax_num_cpu_devices", opts.devices)
@@ -70,11 +74,15 @@ def _child(opts) -> None:
         t = time.perf_counter()
         runner = montecarlo._ChunkRunner(setup, opts.steps, 1, montecarlo.DEFAULT_VARIABLES, devices, lanes, 0)
         compile_s = time.perf_counter() - t
+        print(json.dumps(dict(kind="stage", devices=len(devices), lanes=lanes, compiled_s=compile_s)), flush=True)
         cost = runner.compiled[0].cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         flops = float(cost.get("flops", float("nan"))) if cost else float("nan")
         idx = np.arange(lanes * len(devices), dtype=np.int32)
+        t = time.perf_counter()
         runner(idx)  # warm-up
+        print(json.dumps(dict(kind="stage", devices=len(devices), lanes=lanes, warmup_s=time.perf_counter() - t)),
+              flush=True)  # fmt: skip
         ts = []
         for _ in range(opts.repeats):
             t = time.perf_counter()
@@ -95,12 +103,39 @@ def _child(opts) -> None:
         )), flush=True)  # fmt: skip
 
 
+def _stream_child(cmd, devices, timeout_s):
+    """Run one child, relaying each JSON line as it is printed; a child past ``timeout_s`` is killed and reported."""
+    import threading
+
+    rows = []
+    with tempfile.TemporaryFile(mode="w+") as err:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
+        timer = threading.Timer(timeout_s, proc.kill)
+        timer.start()
+        try:
+            for line in proc.stdout:
+                print(line, end="", flush=True)
+                rows.append(json.loads(line))
+            proc.wait()
+        finally:
+            timer.cancel()
+        if proc.returncode:
+            err.seek(0)
+            last = rows[-1] if rows else None
+            print(json.dumps(dict(kind="error", devices=devices, returncode=proc.returncode,
+                                  killed_after_timeout_s=timeout_s if proc.returncode == -9 else None,
+                                  last_row=last, stderr=err.read()[-8000:])), flush=True)  # fmt: skip
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lanes", default="1,4,16,64,256,1024")
     ap.add_argument("--steps", type=int, default=200, help="major steps (0.01 s) per call")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--device-counts", default="1,2")
+    ap.add_argument("--child-timeout", type=float, default=3600.0, help="seconds before a child process is killed")
+    ap.add_argument("--stack-dump-s", type=float, default=900.0, help="child: dump Python stacks every this many s")
     ap.add_argument("--devices", type=int, default=0, help="internal: child process with this many devices")
     ap.add_argument("--cache", default="", help="internal: persistent compilation cache folder")
     opts = ap.parse_args(argv)
@@ -113,14 +148,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as cache:
         for d in [int(x) for x in opts.device_counts.split(",")]:
             cmd = [sys.executable, __file__, "--devices", str(d), "--lanes", opts.lanes, "--steps", str(opts.steps),
-                   "--repeats", str(opts.repeats)]  # fmt: skip
-            out = subprocess.run(cmd, capture_output=True, text=True, check=False)
-            if out.returncode:
-                print(json.dumps(dict(kind="error", devices=d, stderr=out.stderr[-2000:])), flush=True)
-                continue
-            for line in out.stdout.splitlines():
-                print(line, flush=True)
-                rows.append(json.loads(line))
+                   "--repeats", str(opts.repeats), "--stack-dump-s", str(opts.stack_dump_s)]  # fmt: skip
+            rows += _stream_child(cmd, d, opts.child_timeout)
         # compile time: cold into an empty persistent cache, then from it (1 device, 64 lanes)
         for when in ("cold_into_cache", "from_cache"):
             cmd = [sys.executable, __file__, "--devices", "1", "--lanes", "64", "--steps", str(opts.steps),

@@ -423,6 +423,10 @@ def _montecarlo(args) -> int:
             jax.config.update("jax_num_cpu_devices", n_dev)
     except Exception:  # noqa: BLE001 — an already started backend keeps its devices
         pass
+    if args.coordinator:
+        # several hosts (or local processes): jax.distributed gives each its process index
+        jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.process_count,
+                                   process_id=args.process_index)  # fmt: skip
     from jaxnav import montecarlo
 
     if not args.no_cache:
@@ -434,7 +438,10 @@ def _montecarlo(args) -> int:
     try:
         res = montecarlo.run_study(
             sc, args.n, out, max_time_s=args.max_time, decimate=args.decimate, chunk_size=args.chunk, lanes=args.lanes,
-            devices=devices, seed=args.seed, process_index=args.process_index, process_count=args.process_count,
+            devices=devices, seed=args.seed,
+            # under jax.distributed the study takes this process' share from JAX itself
+            process_index=None if args.coordinator else args.process_index,
+            process_count=None if args.coordinator else args.process_count,
             progress=True if args.progress else (False if args.quiet else None),
         )  # fmt: skip
     except KeyboardInterrupt:
@@ -488,6 +495,9 @@ def main(argv: list[str] | None = None) -> int:
     p_mc.add_argument("--seed", type=int, default=None, help="master seed (default: the scenario's)")
     p_mc.add_argument("--process-index", type=int, default=0, help="this process' index (several processes)")
     p_mc.add_argument("--process-count", type=int, default=1, help="number of processes sharing the study folder")
+    p_mc.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                      help="start jax.distributed with this coordinator (process 0's address), --process-count "
+                           "processes, this one --process-index")  # fmt: skip
     p_mc.add_argument("--progress", action="store_true", help="progress lines even when not on a terminal")
     p_mc.add_argument("--quiet", action="store_true", help="no progress line")
     p_mc.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
@@ -503,6 +513,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--chunk must be >= 1, got {args.chunk}")
         if not 0 <= args.process_index < args.process_count:
             parser.error(f"--process-index must be in [0, {args.process_count}), got {args.process_index}")
+        if args.coordinator is not None and not args.coordinator.rpartition(":")[2].isdigit():
+            parser.error(f"--coordinator must be HOST:PORT, got {args.coordinator!r}")
         if args.n is None:
             args.n = int(_load_scenario_arg("montecarlo", args.scenario).montecarlo.draws)
         return _montecarlo(args)

@@ -18,8 +18,10 @@ error estimates. :func:`run_study` does the same for a
   (Ctrl-C, ``kill -9``) **resumes** from its completed chunks when restarted
   with the same arguments;
 * several processes can share one study folder (``process_index``,
-  ``process_count``): process p computes the chunks c with c mod P = p, and
-  whichever process finds every chunk present writes the result;
+  ``process_count``, by default those of ``jax.distributed`` — processes on
+  several hosts with a shared file system): process p computes the chunks
+  c with c mod P = p, and whichever process finds every chunk present
+  writes the result;
 * the statistics are accumulated on the host over the draws **in global
   index order** with Welford's update (one draw at a time), so they are the
   same to the last bit whatever the device count, chunk size, process count
@@ -370,8 +372,8 @@ def run_study(
     seed: int | None = None,
     variables: Sequence[str] = DEFAULT_VARIABLES,
     percentiles: Sequence[float] = (5.0, 50.0, 95.0),
-    process_index: int = 0,
-    process_count: int = 1,
+    process_index: int | None = None,
+    process_count: int | None = None,
     max_chunks: int | None = None,
     progress: bool | None = None,
     memory_bytes: float = 1.0e9,
@@ -391,12 +393,16 @@ def run_study(
             of ``lanes`` (default from ``memory_bytes``).
         lanes: draws per compiled vmapped call (default :data:`DEFAULT_LANES`);
             results are bit-identical across device counts, chunk sizes and
-            process counts for the same ``lanes``.
+            process counts for the same ``lanes``. On several CPU devices
+            256–4096 lanes are faster (``benchmarks/RESULTS.md``).
         devices: the devices to shard the draws over (default all local ones).
         seed: master seed (default the scenario's ``montecarlo.seed``).
         variables: exported :class:`jaxnav.sim.SimLog` fields.
         percentiles: percentile levels [%] of the statistics vs time.
-        process_index, process_count: this process' share of the chunks.
+        process_index, process_count: this process' share of the chunks
+            (default ``jax.process_index()`` and ``jax.process_count()``: 0 and
+            1 in a plain process; each host's own under ``jax.distributed``,
+            whose processes then share the study folder).
         max_chunks: compute at most this many chunks in this call (a time
             budget; the rest on the next call).
         progress: progress line on stderr (default: only on a terminal).
@@ -417,8 +423,8 @@ def run_study(
         raise ValueError(f"run_study: scenario must be a jaxnav.scenario.Scenario, got {type(scenario).__name__}")
     n_draws = _check_positive_int("n_draws", n_draws)
     decimate = _check_positive_int("decimate", decimate)
-    process_count = _check_positive_int("process_count", process_count)
-    process_index = _check_positive_int("process_index", process_index, 0)
+    process_count = _check_positive_int("process_count", jax.process_count() if process_count is None else process_count)
+    process_index = _check_positive_int("process_index", jax.process_index() if process_index is None else process_index, 0)
     if process_index >= process_count:
         raise ValueError(f"run_study: process_index must be < process_count = {process_count}, got {process_index}")
     variables = tuple(variables)

@@ -61,6 +61,7 @@ __all__ = [
     "rotation_vector_to_dcm",
     "dcm_to_rotation_vector",
     "rotation_vector_to_quat",
+    "solve_3x3",
 ]
 
 
@@ -574,7 +575,8 @@ def euler_rates(yaw_rad, pitch_rad, roll_rad, omega_lb_b_radps) -> EulerRates:
     qr = Q * sph + R * cph
     yaw_rate = qr / jnp.cos(theta)
     pitch_rate = Q * cph - R * sph
-    roll_rate = P + qr * jnp.tan(theta)
+    # (Q sin φ + R cos φ) tan θ = ψ̇ sin θ: no tan (sin θ and cos θ are shared with the DCM when both are needed)
+    roll_rate = P + yaw_rate * jnp.sin(theta)
     return EulerRates(yaw_rate, pitch_rate, roll_rate)
 
 
@@ -741,3 +743,36 @@ def rotation_vector_to_quat(phi_vec) -> jax.Array:
     k = jnp.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0, jnp.sin(0.5 * th) / th)
     c = jnp.where(small, 1.0 - theta2 / 8.0 + theta2 * theta2 / 384.0, jnp.cos(0.5 * th))
     return jnp.concatenate([c[None], k * phi])
+
+
+def solve_3x3(A, b) -> jax.Array:
+    """x with A x = b for one 3 × 3 matrix, in closed form (Cramer's rule).
+
+        A⁻¹ = adj(A) / det A,  adj(A) = [a₂ × a₃, a₃ × a₁, a₁ × a₂] (columns),
+
+    with a₁, a₂, a₃ the rows of A, det A = a₁ · (a₂ × a₃). Its relative error
+    is a few ulp times the condition number, like LU with pivoting, for the
+    near-orthonormal matrices it is used on (averages of DCMs, the IMU
+    sample construction of :mod:`jaxnav.sim` and
+    :mod:`jaxnav.nav.trajectory`). It is plain elementwise arithmetic:
+    vmapped over many draws it fuses with its neighbours, where
+    ``jnp.linalg.solve`` calls LAPACK, whose batched kernel shares XLA's CPU
+    thread pool with the other devices and stalls when several virtual CPU
+    devices run large batches at once.
+
+    Args:
+        A: (3, 3) matrix (not singular; a singular A gives inf/NaN).
+        b: (3,) right-hand side.
+
+    Returns:
+        (3,) solution x.
+    """
+    A = jnp.asarray(A, dtype=jnp.float64)
+    b = jnp.asarray(b, dtype=jnp.float64)
+    if A.shape != (3, 3) or b.shape != (3,):
+        raise ValueError(f"solve_3x3: A must have shape (3, 3) and b shape (3,), got {A.shape} and {b.shape}")
+    c1 = jnp.cross(A[1], A[2])
+    c2 = jnp.cross(A[2], A[0])
+    c3 = jnp.cross(A[0], A[1])
+    det = jnp.dot(A[0], c1)
+    return (c1 * b[0] + c2 * b[1] + c3 * b[2]) / det

@@ -535,7 +535,7 @@ def ideal_held_sample(nav0: NavState, nav1: NavState, T) -> tuple[jax.Array, jax
     C_m = rotations.rotation_vector_to_dcm(-0.5 * T * w_il_mean) @ C0 @ rotations.rotation_vector_to_dcm(0.5 * T * w_ib)
     a_mean = 0.5 * (strapdown_derivative(nav0, zero, zero).vel_ned_mps + strapdown_derivative(nav1, zero, zero).vel_ned_mps)
     rhs = (nav1.vel_ned_mps - nav0.vel_ned_mps) / T - a_mean
-    f_b = jnp.linalg.solve((C0 + 4.0 * C_m + C1) / 6.0, rhs)
+    f_b = rotations.solve_3x3((C0 + 4.0 * C_m + C1) / 6.0, rhs)
     return f_b, w_ib
 
 

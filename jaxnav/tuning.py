@@ -255,7 +255,7 @@ def _check_linearisation(func: str, linearisation) -> str:
 def _batched_filter(noise, data, models, checkpoint_every, linearisation="per_draw", reference=None):
     if linearisation == "common":
         return ig.run_common_model_filter(data, noise, models, reference=reference,
-                                               checkpoint_every=checkpoint_every)
+                                          checkpoint_every=checkpoint_every)
     return jax.vmap(lambda d, m: _filter_one(noise, d, m, checkpoint_every))(_per_draw_times(data), models)
 
 
@@ -436,11 +436,8 @@ def tune(loss: str | Callable, noise0: ig.FilterNoise, problem: TuningProblem, *
     if isinstance(B, bool) or not isinstance(B, int) or not 1 <= B <= D:
         raise ValueError(f"tune: batch_size must be None or an int in [1, {D}], got {batch_size!r}")
     if linearisation == "common":
-        mask = np.asarray(problem.data.mask)
-        differ = np.any(mask != mask[:1], axis=(1, 2))
-        if np.any(differ):
-            raise ValueError(f"tune: linearisation='common' needs the same measurement mask in every draw; draw "
-                             f"{int(np.argmax(differ))} differs from draw 0 (use linearisation='per_draw')")
+        ig.check_common_mask("tune (linearisation='common'; use 'per_draw' for masks that differ)",
+                             problem.data.mask)
     theta = to_unconstrained(noise0, fields, tied)
     base = noise0
     if optimizer is None:
@@ -525,7 +522,7 @@ def _nll_per_draw_common(theta, base, problem, checkpoint_every):
     """As :func:`_nll_per_draw` on the common models; the scores by forward mode (one tangent per tuned number)."""
     def per_draw(th):
         res = ig.run_common_model_filter(problem.data, from_unconstrained(th, base), problem.models,
-                                              reference=problem.reference, checkpoint_every=checkpoint_every)
+                                         reference=problem.reference, checkpoint_every=checkpoint_every)
         ell = -jnp.mean(res.log_likelihood, axis=1)
         return ell, ell
 

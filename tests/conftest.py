@@ -1,12 +1,28 @@
-"""Test configuration: float64, strict dtype promotion, two virtual CPU devices.
+"""Test configuration: float64, strict dtype promotion, two virtual CPU devices, one compilation cache.
 
 The device count must be set before JAX creates its CPU backend, so it is set
 here at import time, before any test module touches ``jax.numpy``.
 """
 
+import atexit
+import os
+import shutil
+import tempfile
+
 import jax
 
 jax.config.update("jax_num_cpu_devices", 2)
+
+# One persistent compilation cache for the whole test session, shared by the xdist workers and the
+# subprocesses the tests start (CLI, notebooks): a program that one module compiles and
+# ``_release_compiled_programs`` drops is loaded, not compiled, by the next module that needs it.
+# A fresh folder per session (made by the first process, inherited through the environment), removed at exit.
+if "JAXNAV_TEST_XLA_CACHE" not in os.environ:
+    os.environ["JAXNAV_TEST_XLA_CACHE"] = tempfile.mkdtemp(prefix="jaxnav-test-xla-")
+    atexit.register(shutil.rmtree, os.environ["JAXNAV_TEST_XLA_CACHE"], ignore_errors=True)
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["JAXNAV_TEST_XLA_CACHE"])
+jax.config.update("jax_compilation_cache_dir", os.environ["JAXNAV_TEST_XLA_CACHE"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 

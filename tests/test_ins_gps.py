@@ -189,6 +189,31 @@ def test_gradients_of_the_two_forms_agree_with_finite_differences(draws):
     np.testing.assert_allclose(g_cov, jnp.stack(fd), rtol=1e-6)
 
 
+def test_forward_and_reverse_derivatives_finite_with_a_zero_density(draws):
+    """A density of exactly 0 (an untuned noise source switched off) has √ with an infinite derivative;
+    forward mode through it gave NaN in every state. Both model paths (Φ, Γ built in the scan, and
+    precomputed models) must give finite forward-mode derivatives equal to reverse mode and to central
+    differences."""
+    d = _one(draws, 2)
+    d = d._replace(t_s=d.t_s[:31], nav=jax.tree.map(lambda a: a[:31], d.nav), means=jax.tree.map(lambda a: a[:30], d.means),
+                   z=d.z[:30], mask=d.mask[:30], truth_state=d.truth_state[:31])
+    noise = ig.true_noise(_spec())._replace(gyro_bias_walk_radps2_rthz=_f([0.0, 0.0, 0.0]))
+    models = ig.precompute_models(d)
+    for m in (None, models):
+        def f(nz, m=m):
+            return jnp.sum(ig.run_ins_gps_filter(d, nz, models=m).log_likelihood)
+
+        fwd = jax.jacfwd(f)(noise)
+        rev = jax.grad(f)(noise)
+        for name, a, b in zip(noise._fields, fwd, rev):
+            assert np.all(np.isfinite(np.asarray(a))), (name, a)
+            np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-12, err_msg=name)
+        h = 1e-4 * float(noise.accel_noise_mps2_rthz[0])
+        up = noise._replace(accel_noise_mps2_rthz=noise.accel_noise_mps2_rthz.at[0].add(h))
+        dn = noise._replace(accel_noise_mps2_rthz=noise.accel_noise_mps2_rthz.at[0].add(-h))
+        np.testing.assert_allclose(fwd.accel_noise_mps2_rthz[0], (f(up) - f(dn)) / (2 * h), rtol=1e-5)
+
+
 # --- consistency over draws ------------------------------------------------------------
 
 

@@ -8,6 +8,7 @@ study small; what is checked does not depend on the length.
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -94,6 +95,10 @@ def test_statistics_equal_numpy_over_single_runs(reference):
 def test_bit_identical_whatever_the_device_count_and_chunk_size(tmp_path, reference):
     two = _study(tmp_path, "two_devices", chunk_size=8, devices=jax.devices()[:2])
     _assert_identical(reference, two)
+    # the per-device programs are plain XLA code: no LAPACK custom call, whose batched kernels wait on
+    # XLA's shared CPU thread pool and stalled two devices running 8192 lanes each (benchmarks/RESULTS.md)
+    texts = [prog.as_text() for prog in mc._PROGRAMS.values()]
+    assert texts and all("ENTRY" in t and 'custom_call_target="lapack' not in t for t in texts)
     # resume with the stored result file
     _assert_identical(reference, mc.load_result(str(tmp_path / "two_devices")))
 
@@ -124,9 +129,13 @@ def test_four_devices_and_two_processes_give_the_same_bits(tmp_path, reference, 
               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     out, err = p4.communicate(timeout=600)
     assert p4.returncode == 0, err[-3000:]
-    # two processes sharing one study folder, 1 device each, chunks of 4
+    # two processes under jax.distributed sharing one study folder, 1 device each, chunks of 4: each takes
+    # its share from jax.process_index() / jax.process_count()
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        port = sock.getsockname()[1]
     procs = [_cli(common + ["--out", str(tmp_path / "shared"), "--devices", "1", "--chunk", "4",
-                            "--process-index", str(i), "--process-count", "2"],
+                            "--process-index", str(i), "--process-count", "2", "--coordinator", f"localhost:{port}"],
                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]  # fmt: skip
     for p in procs:
         out, err = p.communicate(timeout=600)

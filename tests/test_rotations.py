@@ -615,3 +615,33 @@ def test_dcm_to_rotation_vector_inverts_rodrigues_including_small_and_near_pi_an
     np.testing.assert_allclose(np.asarray(J), np.eye(3), atol=1e-12)
     with pytest.raises(ValueError, match="C"):
         rot.dcm_to_rotation_vector(jnp.eye(2))
+
+
+def test_solve_3x3_equals_numpy_solve_and_contains_no_lapack_call():
+    """Cramer's rule against LAPACK (numpy.linalg.solve) on random matrices of condition 1 … 1e4, and on
+    averages of DCMs as the IMU sample construction uses; vmapped it compiles to plain arithmetic."""
+    rng = np.random.default_rng(3)
+    for cond in (1.0, 10.0, 1e2, 1e4):
+        for _ in range(20):
+            U, _r = np.linalg.qr(rng.normal(size=(3, 3)))
+            V, _r = np.linalg.qr(rng.normal(size=(3, 3)))
+            A = U @ np.diag([1.0, cond**0.5, cond]) @ V.T * rng.uniform(0.1, 10.0)
+            b = rng.normal(size=3) * rng.uniform(0.1, 100.0)
+            x_ref = np.linalg.solve(A, b)
+            x = np.asarray(rot.solve_3x3(A, b))
+            # forward error bound of a backward-stable solve: a few ulp × condition number
+            assert np.linalg.norm(x - x_ref) <= 20.0 * cond * 2.2e-16 * np.linalg.norm(x_ref), (cond, x, x_ref)
+    C0 = np.asarray(rot.euler_to_dcm(0.3, 0.2, -0.1))
+    Cm = np.asarray(rot.euler_to_dcm(0.31, 0.19, -0.08))
+    C1 = np.asarray(rot.euler_to_dcm(0.32, 0.18, -0.06))
+    M, b = (C0 + 4.0 * Cm + C1) / 6.0, np.array([0.3, -0.2, 9.8])
+    np.testing.assert_allclose(rot.solve_3x3(M, b), np.linalg.solve(M, b), rtol=1e-14, atol=1e-14)
+    many = jax.jit(jax.vmap(rot.solve_3x3))
+    As = jnp.asarray(rng.normal(size=(64, 3, 3)) + 3.0 * np.eye(3))
+    bs = jnp.asarray(rng.normal(size=(64, 3)))
+    np.testing.assert_allclose(many(As, bs), np.linalg.solve(np.asarray(As), np.asarray(bs)[..., None])[..., 0],
+                               rtol=1e-11, atol=1e-12)  # fmt: skip
+    text = many.lower(As, bs).compile().as_text()
+    assert "ENTRY" in text and 'custom_call_target="lapack' not in text
+    with pytest.raises(ValueError, match="solve_3x3: A must have shape"):
+        rot.solve_3x3(np.eye(4), np.ones(4))

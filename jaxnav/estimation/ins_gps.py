@@ -359,6 +359,34 @@ def _psd(noise: FilterNoise) -> jax.Array:
     ]) ** 2
 
 
+def _sqrt_psd(psd: jax.Array) -> jax.Array:
+    """√psd with a zero derivative where psd = 0.
+
+    An untuned density may be exactly 0; the derivative of √x there is
+    infinite, and forward mode (``jacfwd``, BHHH scores) would carry
+    inf · 0 = NaN tangents from it into every state. Every √ of a density in
+    this module goes through here.
+    """
+    pos = psd > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, psd, 1.0)), 0.0)
+
+
+def check_common_mask(where: str, mask) -> None:
+    """Raise if the draws' measurement masks (D, N, 4) differ (a common-model filter needs one mask).
+
+    Does nothing when ``mask`` is a tracer (under ``jit`` the caller must check
+    on the host, as :func:`jaxnav.tuning.tune` does).
+    """
+    try:
+        m = np.asarray(mask)
+    except jax.errors.TracerArrayConversionError:
+        return
+    differ = np.any(m != m[:1], axis=(1, 2))
+    if np.any(differ):
+        raise ValueError(f"{where}: every draw must have the same measurement mask; "
+                         f"draw {int(np.argmax(differ))} differs from draw 0")
+
+
 _GL3_NODES = (0.5 * (1.0 - math.sqrt(0.6)), 0.5, 0.5 * (1.0 + math.sqrt(0.6)))
 _GL3_WEIGHTS = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
 
@@ -398,7 +426,7 @@ def discretize_22(F, G, psd, dt_s, order: int = 4) -> tuple[jax.Array, jax.Array
     Phi = eye
     for j in range(order, 0, -1):  # Horner: I + A(I + A/2(I + A/3(...)))
         Phi = eye + (A @ Phi) / j
-    GQ = G * jnp.sqrt(psd)[None, :]
+    GQ = G * _sqrt_psd(psd)[None, :]
     powers = [GQ]  # F^j G Q^½ / j!
     for j in range(1, order + 1):
         powers.append((F @ powers[-1]) / j)
@@ -808,7 +836,7 @@ def run_ins_gps_filter(data: FusionData, noise: FilterNoise, *, form: str = "sqr
     navs = jax.tree_util.tree_map(lambda a: a[:-1], data.nav)
     log2pi = math.log(2.0 * math.pi)
 
-    sqrt_psd3 = jnp.tile(jnp.sqrt(psd), len(_GL3_NODES))
+    sqrt_psd3 = jnp.tile(_sqrt_psd(psd), len(_GL3_NODES))
 
     def step(carry, xs):
         x, M = carry  # M = S (sqrt) or P (covariance)
@@ -925,23 +953,12 @@ def run_common_model_filter(data: FusionData, noise: FilterNoise, models: Filter
                                          or checkpoint_every < 1 or N % checkpoint_every):
         raise ValueError(f"{where}: checkpoint_every must be None or an int >= 1 dividing N={N}, "
                          f"got {checkpoint_every!r}")
-    try:
-        m = np.asarray(data.mask)
-    except jax.errors.TracerArrayConversionError:  # under jit: the caller checks (jaxnav.tuning.tune does)
-        m = None
-    if m is not None:
-        differ = np.any(m != m[:1], axis=(1, 2))
-        if np.any(differ):
-            raise ValueError(f"{where}: every draw must have the same measurement mask; "
-                             f"draw {int(np.argmax(differ))} differs from draw 0")
+    check_common_mask(where, data.mask)
     psd = _psd(noise)
     H = measurement_matrix()
     R_sqrt = measurement_noise_sqrt(noise)
     P0 = initial_covariance(noise)
-    # √psd with a zero derivative at psd = 0 (untuned zero densities): forward mode (jacfwd) would
-    # otherwise carry inf · 0 = NaN tangents into every state
-    pos = psd > 0
-    sqrt_psd3 = jnp.tile(jnp.where(pos, jnp.sqrt(jnp.where(pos, psd, 1.0)), 0.0), len(_GL3_NODES))
+    sqrt_psd3 = jnp.tile(_sqrt_psd(psd), len(_GL3_NODES))
     log2pi = math.log(2.0 * math.pi)
 
     def step(carry, xs):

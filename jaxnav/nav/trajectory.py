@@ -307,12 +307,12 @@ def _held_samples(out0, out_mid, out1, dt):
     C_ins_m = A_m @ C0 @ rotations.rotation_vector_to_dcm(0.5 * dt * w_ib)
     # accelerometer: the constant f_b with the same ∫ C_bl f_b dt as the motion
     rhs = (C0 @ out0.f_b_mps2 + 4.0 * Cm @ out_mid.f_b_mps2 + C1 @ out1.f_b_mps2) / 6.0
-    f_b = jnp.linalg.solve((C0 + 4.0 * C_ins_m + C1) / 6.0, rhs)
+    f_b = rotations.solve_3x3((C0 + 4.0 * C_ins_m + C1) / 6.0, rhs)
     # supervisor: the same for (P, Q, R) relative to L and for v_B
     w_lb = rotations.dcm_to_rotation_vector(C0.T @ C1) / dt
     C_sup_m = C0 @ rotations.rotation_vector_to_dcm(0.5 * dt * w_lb)
     v_mean = (out0.nav.vel_ned_mps + 4.0 * m.vel_ned_mps + out1.nav.vel_ned_mps) / 6.0
-    v_b = jnp.linalg.solve((C0 + 4.0 * C_sup_m + C1) / 6.0, v_mean)
+    v_b = rotations.solve_3x3((C0 + 4.0 * C_sup_m + C1) / 6.0, v_mean)
     return f_b, w_ib, v_b, w_lb
 
 
