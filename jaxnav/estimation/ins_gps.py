@@ -702,16 +702,20 @@ _draws_jit = jax.jit(_draws, static_argnames=("m", "solver"))
 
 
 def _masked(H, R_sqrt, z, mask):
-    """Rows of absent measurements zeroed (H, z) with unit noise: they carry no information."""
+    """Rows of absent measurements zeroed (H, z) with unit noise: they carry no information. z: (m,) or (m, D)."""
     mf = mask.astype(_F)
     H_m = H * mf[:, None]
-    z_m = z * mf
+    z_m = (z.T * mf).T
     R_m = jnp.where(mask[:, None] & mask[None, :], R_sqrt, jnp.eye(R_sqrt.shape[0], dtype=_F))
     return H_m, R_m, z_m
 
 
 def _cov_update(x, P, z, H, R_sqrt, joseph=True):
-    """Covariance measurement update, Joseph form (Grewal & Andrews §5.2; Bucy & Joseph 1968) or P − K C Kᵀ."""
+    """Covariance measurement update, Joseph form (Grewal & Andrews §5.2; Bucy & Joseph 1968) or P − K C Kᵀ.
+
+    ``x`` (n,) and ``z`` (m,) for one state, or (n, D) and (m, D) for D states
+    sharing P (the common-model filter); the NIS then has shape (D,).
+    """
     R = R_sqrt @ R_sqrt.T
     PHt = P @ H.T
     C = H @ PHt + R
@@ -726,7 +730,7 @@ def _cov_update(x, P, z, H, R_sqrt, joseph=True):
         P_new = I_KH @ P @ I_KH.T + K @ R @ K.T
     else:
         P_new = P - K @ PHt.T
-    nis = jnp.sum(nu_w * nu_w)
+    nis = jnp.sum(nu_w * nu_w, axis=0)
     log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(L)))
     return x_new, 0.5 * (P_new + P_new.T), nis, log_det
 
@@ -966,22 +970,12 @@ def run_common_model_filter(data: FusionData, noise: FilterNoise, models: Filter
         Z_k, Phi, Gu, mask = xs
         Gam = Gu * sqrt_psd3[None, :]
         P_p = Phi @ P @ Phi.T + Gam @ Gam.T
-        H_m, R_m, _ = _masked(H, R_sqrt, jnp.zeros(N_MEAS, _F), mask)
-        PHt = P_p @ H_m.T
-        C = H_m @ PHt + R_m @ R_m.T
-        L = jnp.linalg.cholesky(C)
-        K = jax.scipy.linalg.cho_solve((L, True), PHt.T).T
-        P_n = P_p - K @ PHt.T
-        P_n = 0.5 * (P_n + P_n.T)
-        X_p = X @ Phi.T
-        Nu = Z_k * mask.astype(_F)[None, :] - X_p @ H_m.T  # (D, m)
-        Nu_w = jax.scipy.linalg.solve_triangular(L, Nu.T, lower=True).T
-        X_n = X_p + Nu @ K.T
-        nis = jnp.sum(Nu_w * Nu_w, axis=-1)
+        # masks are shared, so the masked H, R and the gain are too: one update with the draws as columns
+        H_m, R_m, Z_m = _masked(H, R_sqrt, Z_k.T, mask)
+        X_n, P_n, nis, log_det = _cov_update((X @ Phi.T).T, P_p, Z_m, H_m, R_m, joseph=False)
         dof = jnp.sum(mask.astype(_F))
-        log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(L)))
         ll = -0.5 * (nis + log_det + dof * log2pi)
-        return (X_n, P_n), (X_n, P_n, nis, dof, ll)
+        return (X_n.T, P_n), (X_n.T, P_n, nis, dof, ll)
 
     xs = (jnp.swapaxes(_f64(data.z), 0, 1), _f64(ref.Phi), _f64(ref.Gamma_unit), data.mask[0])
     carry0 = (jnp.zeros((D, N_STATES), _F), P0)
