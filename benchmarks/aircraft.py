@@ -238,7 +238,7 @@ def jax_main(opts, cfg):
 
     from jaxnav.aircraft import F16Config, default_params
     from jaxnav.aircraft.flat_earth import flat_earth_derivative
-    from jaxnav.integrate import RK4
+    from jaxnav.math.integrate import RK4
 
     if jax.device_count() != opts.devices:
         raise RuntimeError(f"asked for {opts.devices} CPU devices, JAX has {jax.device_count()}")
@@ -383,13 +383,13 @@ def _alt_m(y):
 
 
 def _jaxnav_trim(params, config, vt_mps, alt_m):
-    """Trimmed level-flight state, controls and a description (``jaxnav.trim.trim_level``)."""
-    from jaxnav.trim import trim_level
+    """Trimmed level-flight state, controls and a description (``jaxnav.aircraft.trim.trim_level``)."""
+    from jaxnav.aircraft.trim import trim_level
 
     res = trim_level(vt_mps, alt_m, params, config=config)
     state, controls = res.state, res.controls
     v = np.asarray(state.f16.vel_b_mps)
-    info = dict(source="jaxnav.trim.trim_level", airspeed_mps=vt_mps, alt_m=alt_m,
+    info = dict(source="jaxnav.aircraft.trim.trim_level", airspeed_mps=vt_mps, alt_m=alt_m,
                 converged=bool(res.converged), residual_norm=float(res.residual_norm),
                 alpha_deg=math.degrees(math.atan2(v[2], v[0])), throttle=float(controls.throttle),
                 elevator_deg=math.degrees(float(controls.elevator_cmd_rad)))

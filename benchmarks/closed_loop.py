@@ -13,7 +13,7 @@ environment turns it on — this script reports whether it was). Reported
 per solver, in seconds:
 
 * ``import_s``: ``import jaxnav`` and the scenario loading;
-* ``setup_s``: ``sim.setup_from_scenario`` (the initial trim; the lineariser
+* ``setup_s``: ``jaxnav.studies.setup.closed_loop_setup`` (the initial trim; the lineariser
   tables of the shipped c.g. come from package data);
 * ``compile_s``: ``jax.jit(simulate).lower(...).compile()``;
 * ``run_s``: the compiled call, ``block_until_ready`` (first call);
@@ -49,13 +49,14 @@ def _child(solver: str, t_sim: float) -> dict:
 
     import jaxnav  # noqa: F401  (float64 on import)
     from jaxnav import scenario, sim
+    from jaxnav.studies.setup import closed_loop_setup
 
     sc = scenario.load_example("simple_ins")
     t_import = time.perf_counter() - t_start
 
     t = time.perf_counter()
     sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, solver=solver))
-    setup = sim.setup_from_scenario(sc)  # the scenario's tolerances for the adaptive solvers
+    setup = closed_loop_setup(sc)  # the scenario's tolerances for the adaptive solvers
     t_setup = time.perf_counter() - t
 
     decimate = 10

@@ -34,6 +34,7 @@ import numpy as np
 import jaxnav  # noqa: F401  (x64)
 from jaxnav import scenario
 from jaxnav.estimation import ins_gps as ig
+from jaxnav.studies import fusion
 
 
 def emit(**kw):
@@ -68,7 +69,7 @@ def main():
     ap.add_argument("--seed", type=int, default=5)
     a = ap.parse_args()
     t0 = time.perf_counter()
-    fs = ig.setup_from_scenario(scenario.load_example("ins_dgps_fusion"), max_time_s=a.time)
+    fs = fusion.setup_from_scenario(scenario.load_example("ins_dgps_fusion"), max_time_s=a.time)
     data = ig.simulate_fusion_draws(fs.trajectory, fs.spec, jax.random.key(a.seed), a.draws, fs.samples_per_epoch)
     t_s = data.t_s
     run = jax.jit(jax.vmap(lambda d, noise: ig.run_ins_gps_filter(d._replace(t_s=t_s), noise), in_axes=(0, None)))

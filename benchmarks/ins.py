@@ -1,6 +1,6 @@
 """Benchmark: trajectory-driven INS error draws per second, jaxnav vs vectorised NumPy (float64).
 
-jaxnav: :func:`jaxnav.nav.ins_montecarlo.run_ins_draws` — one jitted, vmapped
+jaxnav: :func:`jaxnav.studies.ins_draws.run_ins_draws` — one jitted, vmapped
 call of ``batch`` draws, each drawing IMU errors (thesis §3.5: misalignment,
 scale factor, bias, Gauss–Markov bias, white noise generated per step) and
 an initial navigation error, then running the strapdown mechanisation
@@ -209,9 +209,11 @@ def main(argv=None) -> int:
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
-    from jaxnav import earth
+    from jaxnav.math import earth
+    from jaxnav import streams
     from jaxnav.nav import imu
-    from jaxnav.nav import ins_montecarlo as mc
+    from jaxnav.studies import ins_draws as mc
+    from jaxnav.nav import ins_draw
     from jaxnav.nav import trajectory as tr
 
     repeats = max(3, args.repeats)
@@ -227,7 +229,7 @@ def main(argv=None) -> int:
     start = tr.KinematicState(f64(np.deg2rad(58.4)), f64(np.deg2rad(15.6)), f64(3000.0), f64(200.0), f64(0.3), f64(0.0), f64(0.0))
     traj = jax.jit(lambda s: tr.generate(s, segments, dt))(start)
     assert traj.f_b_mps2.shape[0] == steps
-    spec = mc.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
+    spec = ins_draw.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
     key = jax.random.key(7)
     meta = {
         "jax": jax.__version__,
@@ -283,10 +285,10 @@ def main(argv=None) -> int:
     @jax.jit
     def draw0_inputs(key):
         k0 = jax.random.fold_in(key, 0)
-        errors = imu.draw_imu_errors(jax.random.fold_in(k0, mc.KEY_IMU_ERRORS), spec.imu)
-        nk = jax.random.fold_in(k0, mc.KEY_IMU_NOISE)
+        errors = imu.draw_imu_errors(jax.random.fold_in(k0, streams.DRAW_IMU_ERRORS), spec.imu)
+        nk = jax.random.fold_in(k0, streams.DRAW_IMU_NOISE)
         gm0 = imu.init_imu_noise_state(errors, nk)
-        nav0 = mc.draw_initial_nav(jax.tree_util.tree_map(lambda a: a[0], traj.nav), spec, jax.random.fold_in(k0, mc.KEY_INITIAL_NAV))
+        nav0 = ins_draw.draw_initial_nav(jax.tree_util.tree_map(lambda a: a[0], traj.nav), spec, jax.random.fold_in(k0, streams.DRAW_INITIAL_NAV))
 
         def step(gm, x):
             k, f, w = x

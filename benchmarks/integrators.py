@@ -29,10 +29,10 @@ import jax
 import jax.numpy as jnp
 
 import jaxnav  # noqa: F401  (float64)
-from jaxnav.integrate import problems, solve
-from jaxnav.integrate.abm import ABM4, ABMVar
-from jaxnav.integrate.rk4 import RK4
-from jaxnav.integrate.rk45 import RK45
+from jaxnav.math.integrate import problems, solve
+from jaxnav.math.integrate.abm import ABM4, ABMVar
+from jaxnav.math.integrate.rk4 import RK4
+from jaxnav.math.integrate.rk45 import RK45
 
 
 def _median_time(fn, repeats):

@@ -1,6 +1,6 @@
 """Benchmark: closed-loop Monte Carlo throughput, trajectory-steps per second, vs batch size and device count.
 
-What is timed is the kernel of ``jaxnav.montecarlo.run_study``: one compiled
+What is timed is the kernel of ``jaxnav.studies.montecarlo.run_study``: one compiled
 single-device program of ``lanes`` draws of the shipped ``simple_ins``
 closed loop (F-16 + guidance + autopilots + true INS + supervisor + IMU
 errors + external INS, RK4 at 100 Hz, float64), dispatched to every device
@@ -50,13 +50,15 @@ def _child(opts) -> None:
     import numpy as np
 
     import jaxnav  # noqa: F401
-    from jaxnav import montecarlo, scenario, sim
+    from jaxnav.studies import montecarlo
+    from jaxnav import scenario
+    from jaxnav.studies.setup import closed_loop_setup
 
     if opts.cache:
         montecarlo.enable_compilation_cache(opts.cache)
     devices = jax.local_devices()[: opts.devices]
     sc = scenario.load_example("simple_ins")
-    setup = sim.setup_from_scenario(sc)
+    setup = closed_loop_setup(sc)
     # float64 matmul rate on all devices at once
     n = 1024
     mats = [jax.device_put(jnp.ones((n, n), jnp.float64) * (1.0 + 1e-3 * i), d) for i, d in enumerate(devices)]

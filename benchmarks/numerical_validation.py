@@ -45,10 +45,11 @@ def run_flight(name: str, solver_name: str, t_sim: float, decimate: int = 100) -
     import jax
 
     from jaxnav import scenario, sim
+    from jaxnav.studies.setup import closed_loop_setup
 
     sc = scenario.load_example(name)
     sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, solver=solver_name))
-    setup = sim.setup_from_scenario(sc)  # the scenario's tolerances for the adaptive solvers
+    setup = closed_loop_setup(sc)  # the scenario's tolerances for the adaptive solvers
     t0 = time.perf_counter()
     res = jax.block_until_ready(sim.run(setup, max_time_s=t_sim, decimate=decimate))
     wall = time.perf_counter() - t0

@@ -16,7 +16,7 @@ truth's has not converged.
 
 With ``--linearisation common`` the L-BFGS and BHHH runs linearise every
 draw's filter alike, on the draws' mean models, so that one Riccati recursion
-serves all draws (``jaxnav.tuning.tune(..., linearisation="common")``)
+serves all draws (``jaxnav.studies.tuning.tune(..., linearisation="common")``)
 and the held-out RMS and training NLL of the fits are still those of the
 per-draw filter; the cost of one full-batch gradient is printed for both.
 
@@ -31,8 +31,10 @@ import jax
 import numpy as np
 
 import jaxnav  # noqa: F401  (x64)
-from jaxnav import scenario, tuning
+from jaxnav import scenario
+from jaxnav.studies import tuning
 from jaxnav.estimation import ins_gps as ig
+from jaxnav.studies import fusion
 
 FIELDS = ("accel_noise_mps2_rthz", "gyro_noise_radps_rthz", "accel_bias_walk_mps3_rthz", "gyro_bias_walk_radps2_rthz",
           "gps_sigma_ned_m", "baro_sigma_m", "p0_sigma")
@@ -53,7 +55,7 @@ def main():
                     help="nll_lbfgs: only the NLL L-BFGS fit and its BHHH polish")
     ap.add_argument("--linearisation", choices=("per_draw", "common"), default="per_draw",
                     help="common: the L-BFGS and BHHH runs with all draws on their mean models, one Riccati "
-                         "recursion (jaxnav.tuning, linearisation='common'); Adam is skipped")
+                         "recursion (jaxnav.studies.tuning, linearisation='common'); Adam is skipped")
     ap.add_argument("--checkpoint", type=int, default=24, help="remat block (epochs) of the L-BFGS runs")
     ap.add_argument("--train", type=int, default=256)
     ap.add_argument("--test", type=int, default=128)
@@ -61,7 +63,7 @@ def main():
     a = ap.parse_args()
 
     t0 = time.perf_counter()
-    fs = ig.setup_from_scenario(scenario.load_example("ins_dgps_fusion"), max_time_s=a.time)
+    fs = fusion.setup_from_scenario(scenario.load_example("ins_dgps_fusion"), max_time_s=a.time)
     train = ig.simulate_fusion_draws(fs.trajectory, fs.spec, jax.random.key(1), a.train, fs.samples_per_epoch)
     test = ig.simulate_fusion_draws(fs.trajectory, fs.spec, jax.random.key(2), a.test, fs.samples_per_epoch)
     p_train, p_test = tuning.prepare(train), tuning.prepare(test)

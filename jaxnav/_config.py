@@ -18,3 +18,10 @@ def enable_x64() -> None:
     """Turn on 64-bit floats and integers in JAX (idempotent)."""
     if not jax.config.read("jax_enable_x64"):
         jax.config.update("jax_enable_x64", True)
+
+
+def f64(x) -> jax.Array:
+    """``x`` as a float64 JAX array (``jnp.asarray(x, dtype=float64)``): the one conversion every module uses."""
+    import jax.numpy as jnp
+
+    return jnp.asarray(x, dtype=jnp.float64)

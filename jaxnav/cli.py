@@ -1,17 +1,24 @@
 """Command-line interface: ``python -m jaxnav <command>``.
 
 Commands:
-    run     one closed-loop flight of a scenario (TOML file or shipped
-            example): prints a summary, writes the logged variables with
-            their units to an ``.npz``.
-    demo    the end-to-end demonstration of what jaxnav does today: the
-            integrators on a classic orbit, the WGS-84 earth and standard
-            atmosphere, a vmapped batch of open-loop F-16 flights from a
-            trimmed state, an INS Monte Carlo error study checked against
-            the linear covariance, and a closed-loop Monte Carlo study of the
-            shipped scenario ``simple_ins`` over the Jacksboro terrain with the
-            map, error, RMS and altitude plots of its flights. Prints results
+    run     one closed-loop flight of a scenario (a file path or a shipped
+            example name): progress on stderr, a summary on stdout, the
+            logged variables with their units in an ``.npz`` written
+            atomically (the scenario's ``simulation.outputs`` select the
+            thesis output variables, :func:`jaxnav.export.output_arrays`);
+            ``--plots`` adds the evaluation plots beside it.
+    montecarlo  a resumable Monte Carlo study (:func:`jaxnav.studies.montecarlo.run_study`).
+    demo    the end-to-end demonstration, navigation first: a closed-loop
+            Monte Carlo study of the shipped scenario ``simple_ins`` over the
+            Jacksboro terrain (RMS fan, map, error and altitude plots of its
+            flights), an INS error study checked against the linear
+            covariance, then the models underneath — a vmapped batch of
+            open-loop F-16 flights from a trim, the WGS-84 earth and standard
+            atmosphere, the integrators on a classic orbit. Prints results
             and writes plots to ``--out``.
+
+Errors: a mistake is one message on stderr (exit 1; usage errors exit 2);
+``--debug`` or ``JAXNAV_DEBUG=1`` shows the traceback.
 """
 
 from __future__ import annotations
@@ -58,40 +65,21 @@ def _demo(out_dir: str, batch: int, seconds: float, ins_draws: int, mc_draws: in
     import numpy as np
 
     import jaxnav
-    from jaxnav import atmosphere, earth
+    from jaxnav.math import atmosphere, earth
     from jaxnav.aircraft import F16Controls, default_params
     from jaxnav.aircraft.flat_earth import FlatEarthState, flat_earth_derivative
-    from jaxnav.integrate import RK4, RK45, ABMVar, solve
-    from jaxnav.integrate.problems import arenstorf_orbit
-    from jaxnav.trim import trim_level
+    from jaxnav.math.integrate import RK4, RK45, ABMVar, solve
+    from jaxnav.math.integrate.problems import arenstorf_orbit
+    from jaxnav.aircraft.trim import trim_level
 
     os.makedirs(out_dir, exist_ok=True)
     print(f"jaxnav {jaxnav.__version__} on JAX {jax.__version__}, "
           f"{jax.device_count()} {jax.devices()[0].platform} device(s), float64")
 
-    # 1. The integrators on the Arenstorf orbit (one period, exact return).
-    print("\n[1] Arenstorf orbit, one period (exact solution: returns to its start)")
-    prob = arenstorf_orbit()
-    ts = jnp.linspace(prob.t0, prob.t1, 400)
-    orbits = {}
-    for name, solver in (("RK45 rtol 1e-10", RK45(rtol=1e-10, atol=1e-13, max_steps=100000)),
-                         ("ABMVar rtol 1e-10", ABMVar(rtol=1e-10, atol=1e-13, max_steps=100000))):
-        sol = jax.jit(lambda y0, s=solver: solve(s, prob.fun, ts, y0, prob.args))(prob.y0)
-        err = float(jnp.max(jnp.abs(sol.ys[-1] - prob.y0)))
-        print(f"    {name:18s} accepted {int(sol.state.naccept):6d}  rejected {int(sol.state.nreject):4d}"
-              f"  f-evals {int(sol.state.nfev):6d}  end-point error {err:.2e}")
-        orbits[name] = np.asarray(sol.ys)
-
-    # 2. Earth and atmosphere.
-    print("\n[2] WGS-84 normal gravity and radii; 1976 standard atmosphere")
-    for lat_deg in (0.0, 45.0, 90.0):
-        lat = jnp.deg2rad(lat_deg)
-        print(f"    lat {lat_deg:4.0f} deg: g = {float(earth.normal_gravity_mps2(lat, 0.0)):.7f} m/s^2,"
-              f" R_N = {float(earth.meridian_radius_m(lat)):.3f} m, R_E = {float(earth.prime_vertical_radius_m(lat)):.3f} m")
-    for alt in (0.0, 5000.0, 11000.0, 20000.0):
-        a = atmosphere.standard_atmosphere(alt)
-        print(f"    h {alt:7.0f} m: T = {float(a.temperature_K):7.3f} K, p = {float(a.pressure_Pa):9.2f} Pa,"
-              f" rho = {float(a.density_kgpm3):.5f} kg/m^3, a = {float(a.speed_of_sound_mps):.3f} m/s")
+    # 1. What a navigation engineer comes for: a closed-loop Monte Carlo study of a shipped
+    #    scenario (RMS fan, map, errors of one flight); 2. INS errors against the linear covariance.
+    _demo_study(out_dir, mc_draws, mc_time_s, mc_imu)
+    _demo_ins(out_dir, ins_draws)
 
     # 3. F-16: trim, then a vmapped batch of perturbed open-loop flights.
     # x_cg = 0.30 c: at the model's reference 0.35 the open-loop F-16 is
@@ -132,6 +120,30 @@ def _demo(out_dir: str, batch: int, seconds: float, ins_draws: int, mc_draws: in
     print(f"    after {seconds:g} s: airspeed {airspeed[:, -1].min():.2f} .. {airspeed[:, -1].max():.2f} m/s,"
           f" altitude {alt[:, -1].min():.1f} .. {alt[:, -1].max():.1f} m")
 
+    # 4. Earth and atmosphere.
+    print("\n[4] WGS-84 normal gravity and radii; 1976 standard atmosphere")
+    for lat_deg in (0.0, 45.0, 90.0):
+        lat = jnp.deg2rad(lat_deg)
+        print(f"    lat {lat_deg:4.0f} deg: g = {float(earth.normal_gravity_mps2(lat, 0.0)):.7f} m/s^2,"
+              f" R_N = {float(earth.meridian_radius_m(lat)):.3f} m, R_E = {float(earth.prime_vertical_radius_m(lat)):.3f} m")
+    for h_m in (0.0, 5000.0, 11000.0, 20000.0):
+        a = atmosphere.standard_atmosphere(h_m)
+        print(f"    h {h_m:7.0f} m: T = {float(a.temperature_K):7.3f} K, p = {float(a.pressure_Pa):9.2f} Pa,"
+              f" rho = {float(a.density_kgpm3):.5f} kg/m^3, a = {float(a.speed_of_sound_mps):.3f} m/s")
+
+    # 5. The integrators on the Arenstorf orbit (one period, exact return).
+    print("\n[5] Arenstorf orbit, one period (exact solution: returns to its start)")
+    prob = arenstorf_orbit()
+    ts = jnp.linspace(prob.t0, prob.t1, 400)
+    orbits = {}
+    for name, solver in (("RK45 rtol 1e-10", RK45(rtol=1e-10, atol=1e-13, max_steps=100000)),
+                         ("ABMVar rtol 1e-10", ABMVar(rtol=1e-10, atol=1e-13, max_steps=100000))):
+        sol = jax.jit(lambda y0, s=solver: solve(s, prob.fun, ts, y0, prob.args))(prob.y0)
+        err = float(jnp.max(jnp.abs(sol.ys[-1] - prob.y0)))
+        print(f"    {name:18s} accepted {int(sol.state.naccept):6d}  rejected {int(sol.state.nreject):4d}"
+              f"  f-evals {int(sol.state.nfev):6d}  end-point error {err:.2e}")
+        orbits[name] = np.asarray(sol.ys)
+
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     ax = axes[0, 0]
     for name, ys_orbit in orbits.items():
@@ -154,11 +166,6 @@ def _demo(out_dir: str, batch: int, seconds: float, ins_draws: int, mc_draws: in
     plt.close(fig)
     print(f"\nwrote {path}")
 
-    # 4. INS Monte Carlo against the linear covariance analysis.
-    _demo_ins(out_dir, ins_draws)
-
-    # 5. Closed-loop Monte Carlo study of a shipped scenario, and the plots of one of its flights.
-    _demo_study(out_dir, mc_draws, mc_time_s, mc_imu)
     return 0
 
 
@@ -170,12 +177,13 @@ def _demo_ins(out_dir: str, n_draws: int) -> None:
     import numpy as np
 
     from jaxnav.nav import imu
-    from jaxnav.nav import ins_montecarlo as mc
+    from jaxnav.studies import ins_draws as mc
+    from jaxnav.nav import ins_draw
     from jaxnav.nav import trajectory as tr
 
     dt, log_every = 0.05, 1.0
     decimate = int(round(log_every / dt))
-    print(f"\n[4] INS error study: {n_draws} draws of a tactical-grade IMU (misalignment, scale factor, bias,"
+    print(f"\n[2] INS error study: {n_draws} draws of a tactical-grade IMU (misalignment, scale factor, bias,"
           f"\n    Gauss-Markov drift, noise) and initial errors, 300 s of turns and a climb at dt {dt:g} s,"
           f"\n    against the linear error model's covariance")
     start = tr.KinematicState(*(jnp.float64(v) for v in (np.deg2rad(36.3), np.deg2rad(-84.2), 3000.0, 200.0,
@@ -183,7 +191,7 @@ def _demo_ins(out_dir: str, n_draws: int) -> None:
     segments = (tr.straight(40.0) + tr.level_turn(0.05, 200.0, 60.0) + tr.straight(40.0)
                 + tr.climb(0.08, 40.0) + tr.level_turn(-0.04, 200.0, 60.0) + tr.straight(60.0))
     traj = jax.jit(lambda s0: tr.generate(s0, segments, dt))(start)
-    spec = mc.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
+    spec = ins_draw.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
     t0 = time.perf_counter()
     res = mc.run_ins_draws(traj, spec, jax.random.key(7), n_draws, decimate=decimate, keep_errors=True)
     jax.block_until_ready(res.rms)
@@ -258,7 +266,7 @@ def _demo_scenario(mc_imu: str = "tactical"):
 def _demo_study(out_dir: str, n_draws: int, max_time_s: float, mc_imu: str) -> None:
     """Step 5: a Monte Carlo study of ``simple_ins`` over the Jacksboro terrain, then the plots of draw 0.
 
-    :func:`jaxnav.montecarlo.run_study` flies ``n_draws`` closed-loop draws
+    :func:`jaxnav.studies.montecarlo.run_study` flies ``n_draws`` closed-loop draws
     (thesis App. B §4.2 batchsim) of :func:`_demo_scenario` for
     ``max_time_s`` into ``<out_dir>/simple_ins_mc/``, logged every second
     (100 major steps of T = 0.01 s), spread over D = min(local devices,
@@ -286,14 +294,16 @@ def _demo_study(out_dir: str, n_draws: int, max_time_s: float, mc_imu: str) -> N
     import numpy as np
     from matplotlib.figure import Figure
 
-    from jaxnav import montecarlo, planning, plots, sim
+    from jaxnav.studies import montecarlo
+    from jaxnav import planning, plots
+    from jaxnav.studies.setup import run_scenario
 
     sc = _demo_scenario(mc_imu)
     grid = sc.terrain_grid()
     imu_txt = ("the scenario's own IMU errors (thesis preset: deterministic, so every draw is the same)"
                if mc_imu == "scenario" else f"{mc_imu}-grade IMU errors drawn per draw (the shipped thesis preset "
                "is deterministic)")  # fmt: skip
-    print(f"\n[5] Monte Carlo study of the shipped scenario simple_ins on the {grid.name.capitalize()} terrain:"
+    print(f"\n[1] Monte Carlo study of the shipped scenario simple_ins on the {grid.name.capitalize()} terrain:"
           f"\n    {n_draws} closed-loop draws of {max_time_s:g} s (F-16, autopilot, GCAS, true INS, supervisor,"
           f"\n    external INS at T = {sc.simulation.major_step_s:g} s), {imu_txt}")  # fmt: skip
     study_dir = os.path.join(out_dir, "simple_ins_mc")
@@ -303,7 +313,7 @@ def _demo_study(out_dir: str, n_draws: int, max_time_s: float, mc_imu: str) -> N
     t0 = time.perf_counter()
     try:
         res = montecarlo.run_study(sc, n_draws, study_dir, max_time_s=max_time_s, decimate=100, lanes=lanes,
-                                   devices=devices[:n_dev])  # fmt: skip
+                                   devices=devices[:n_dev], force=mc_imu == "scenario")  # fmt: skip
     except ValueError as exc:
         raise SystemExit(f"demo: {exc}") from None
     t_study = time.perf_counter() - t0
@@ -314,7 +324,7 @@ def _demo_study(out_dir: str, n_draws: int, max_time_s: float, mc_imu: str) -> N
     # Draw 0 again, logged densely, for the flight plots.
     t_end = float(res.time_s[-1])
     t0 = time.perf_counter()
-    flight = sim.run(sc, max_time_s=t_end, decimate=_DEMO_FLIGHT_DECIMATE, draw_index=0)
+    flight = run_scenario(sc, max_time_s=t_end, decimate=_DEMO_FLIGHT_DECIMATE, draw_index=0)
     log = jax.device_get(flight.log)
     h = flight.health
     t_flight = time.perf_counter() - t0
@@ -350,64 +360,168 @@ def _demo_study(out_dir: str, n_draws: int, max_time_s: float, mc_imu: str) -> N
                              f"up to {t_end:g} s: {len(crashes) + len(stretches)}"), "demo_altitude.png")  # fmt: skip
 
 
-def _run_scenario(scenario_arg: str, max_time_s: float | None, decimate: int, out: str | None,
-                  draw_index: int) -> int:
-    """``python -m jaxnav run``: one closed-loop flight of a scenario file or shipped example."""
-    import jax
-    import numpy as np
+class CliError(Exception):
+    """A mistake in what the user asked for: printed as one message, exit status 1."""
+
+
+def _load_scenario_arg(command: str, scenario_arg: str):
+    """A scenario argument: an existing file path, else a shipped example name; never TOML text.
+
+    Raises:
+        CliError: for neither (the message lists the shipped examples).
+        ScenarioError: for a file or example that is not a valid scenario.
+    """
+    import pathlib
 
     from jaxnav import scenario as scenario_mod
+
+    names = scenario_mod.list_scenarios()
+    if os.path.exists(scenario_arg):
+        if os.path.isdir(scenario_arg):
+            raise CliError(f"{command}: {scenario_arg!r} is a folder; allowed: a scenario .toml file or a shipped "
+                           f"example ({', '.join(names)})")  # fmt: skip
+        return scenario_mod.load_scenario(pathlib.Path(scenario_arg))  # a path, whatever its suffix
+    if scenario_arg in names:
+        return scenario_mod.load_example(scenario_arg)
+    raise CliError(f"{command}: no such file: {scenario_arg!r}, and no shipped example of that name; "
+                   f"shipped examples: {', '.join(names)}")  # fmt: skip
+
+
+def _info(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _output_file(out: str | None, name: str) -> str:
+    """The ``.npz`` a run writes: ``--out`` a file path (``.npz`` added), or a folder (existing, or ending in a
+    separator) for ``<folder>/<name>.npz``; default ``jaxnav_out/<name>.npz``."""
+    if out is None:
+        return os.path.join("jaxnav_out", f"{name}.npz")
+    if os.path.isdir(out) or out.endswith(("/", os.sep)):
+        return os.path.join(out, f"{name}.npz")
+    return out if out.endswith(".npz") else out + ".npz"
+
+
+_COMPILED_RUNS: dict = {}  # (config, n_log, decimate, argument signature) → compiled flight (reused in one process)
+
+
+def _compiled_flight(setup, key, n_log: int, decimate: int):
+    import jax
+    import jax.numpy as jnp
+
     from jaxnav import sim
 
-    if os.path.exists(scenario_arg):
-        sc = scenario_mod.load_scenario(scenario_arg)
-    elif scenario_arg in scenario_mod.list_scenarios():
-        sc = scenario_mod.load_example(scenario_arg)
-    else:
-        raise SystemExit(f"run: {scenario_arg!r} is neither a scenario file nor a shipped example "
-                         f"(shipped: {', '.join(scenario_mod.list_scenarios())})")
-    if max_time_s is None:
-        max_time_s = float(sc.simulation.max_time_s) if sc.simulation.max_time_s > 0 else 600.0
+    args = (setup.params, setup.init, key, jnp.asarray(0, jnp.int32))
+    leaves = jax.tree_util.tree_leaves(args)
+    sig = (setup.config, n_log, decimate, jax.tree_util.tree_structure(args),
+           tuple((x.shape, str(x.dtype)) for x in leaves))  # fmt: skip
+    cached = sig in _COMPILED_RUNS
+    if not cached:
+        _COMPILED_RUNS[sig] = sim.simulate_jit.lower(setup.config, *args, n_log=n_log, decimate=decimate).compile()
+    return _COMPILED_RUNS[sig], cached
+
+
+def _run_scenario(scenario_arg: str, max_time_s: float | None, decimate: int | None, out: str | None,
+                  draw_index: int, plots: bool = False) -> int:
+    """``jaxnav run``: one closed-loop flight of a scenario file or shipped example (see :func:`main`)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxnav import _files, export
+    from jaxnav.studies.setup import closed_loop_setup
+    from jaxnav.studies import montecarlo
+
+    sc = _load_scenario_arg("run", scenario_arg)
+    outs = sc.simulation.outputs
+    if decimate is None:  # log at the finest rate the scenario's outputs ask for
+        decimate = math.gcd(int(outs.aero_decimation), int(outs.nav_decimation))
+    max_time_s, time_note = montecarlo.flight_time_s(sc, max_time_s)
+    path = _output_file(out, sc.name)
+    folder = os.path.dirname(os.path.abspath(path))
+    montecarlo.check_writable_folder(folder, "run: --out folder")
+    for field in ("aero_decimation", "nav_decimation"):
+        d = int(getattr(outs, field))
+        if d % decimate:
+            raise CliError(f"run: simulation.outputs.{field} = {d} major steps is not a multiple of --decimate "
+                           f"{decimate}; allowed: a --decimate that divides {d} (e.g. {math.gcd(d, decimate)}), or "
+                           "leave --decimate out")  # fmt: skip
+    setup = closed_loop_setup(sc)
+    T = setup.config.dt_s
+    n_log = int(math.floor(max_time_s / (decimate * T) + 1e-9))
+    if n_log < 1:
+        raise CliError(f"run: --max-time {max_time_s:g} s is shorter than one logged step ({decimate} x {T:g} s)")
+    key = jax.random.key(int(sc.montecarlo.seed))
     t0 = time.perf_counter()
-    res = sim.run(sc, max_time_s=max_time_s, decimate=decimate, draw_index=draw_index)
+    _info(f"run: compiling the flight of {sc.name!r} ({n_log * decimate} major steps of {T:g} s) ...")
+    compiled, cached = _compiled_flight(setup, key, n_log, decimate)
+    t_compile = time.perf_counter() - t0
+    _info(f"run: {'compiled program reused' if cached else 'compiled'} in {t_compile:.1f} s; flying {max_time_s:g} s ...")
+    t1 = time.perf_counter()
+    res = compiled(setup.params, setup.init, key, jnp.asarray(draw_index, jnp.int32))
     jax.block_until_ready(res.log.time_s)
-    wall = time.perf_counter() - t0
+    t_fly = time.perf_counter() - t1
+    _info(f"run: flown in {t_fly:.1f} s")
     log = {k: np.asarray(v) for k, v in res.log._asdict().items()}
     h = res.health
-    print(f"scenario {sc.name!r}: {max_time_s:g} s simulated in {wall:.1f} s (compile included), "
-          f"{log['time_s'].shape[0]} logged rows every {decimate * sc.simulation.major_step_s:g} s")
-    wp = int(log["wp_index"][-1]) if "wp_index" in log else -1
+    cfg = setup.config
+    print(f"scenario {sc.name!r}: {max_time_s:g} s simulated ({time_note}) in {t_compile + t_fly:.1f} s "
+          f"(compile {t_compile:.1f} s, flight {t_fly:.1f} s), {log['time_s'].shape[0]} logged rows every "
+          f"{decimate * T:g} s")  # fmt: skip
+    wp = int(log["wp_index"][-1])
     print(f"    route: {'finished' if bool(h.finished) else 'not finished'}; active waypoint index at the end {wp}"
           f" of {len(sc.route)}")
     print(f"    health: crashed={bool(h.crashed)}"
           + (f" at t = {float(h.crash_time_s):.2f} s" if bool(h.crashed) else "")
           + f", non-finite={bool(h.nonfinite)}, envelope exit={bool(h.envelope_exit)},"
-          f" circling={bool(h.circling)}, supervisor warning={bool(h.supervisor.warning)}")
+          f" circling={bool(h.circling)}, supervisor warning={bool(h.supervisor.warning) if cfg.supervisor else 'off'}")
     clearance = log["alt_m"] - log["ground_m"]
     print(f"    minimum terrain clearance {clearance.min():.1f} m; airspeed {log['airspeed_mps'].min():.1f}"
           f" .. {log['airspeed_mps'].max():.1f} m/s; max |beta| {np.degrees(np.abs(log['beta_rad']).max()):.2f} deg")
-    err = np.linalg.norm(log["ins_pos_err_ned_m"], axis=-1)
-    print(f"    external INS position error at the end {err[-1]:.2f} m (max {err.max():.2f} m)")
-    print(f"    supervisor max differences: horizontal {log['sup_horizontal_m'].max():.2e} m,"
-          f" altitude {log['sup_alt_m'].max():.2e} m, attitude {log['sup_angle_rad'].max():.2e} rad")
-    out = out or os.path.join("jaxnav_out", f"{sc.name}.npz")
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    units = {f"units__{k}": np.array(sim.LOG_UNITS.get(k, "")) for k in log}
-    health = {f"health__{k}": np.asarray(v) for k, v in h._asdict().items() if k != "supervisor"}
-    np.savez_compressed(out, **log, **units, **health)
-    print(f"wrote {out}")
+    if cfg.external_ins:
+        err = np.linalg.norm(log["ins_pos_err_ned_m"], axis=-1)
+        print(f"    external INS position error at the end {err[-1]:.2f} m (max {err.max():.2f} m)")
+    else:
+        print("    external INS position error: off (simulation.subsystems.external_ins = false)")
+    if cfg.supervisor:
+        print(f"    supervisor max differences: horizontal {log['sup_horizontal_m'].max():.2e} m,"
+              f" altitude {log['sup_alt_m'].max():.2e} m, attitude {log['sup_angle_rad'].max():.2e} rad")
+    else:
+        print("    supervisor max differences: off (simulation.subsystems.supervisor = false)")
+    arrays = export.output_arrays(res, sc, decimate)
+    _files.atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
+    print(f"wrote {path}")
+    if plots:
+        for p in _write_run_plots(sc, jax.device_get(res.log), path):
+            print(f"wrote {p}")
     return 1 if bool(h.crashed) or bool(h.nonfinite) else 0
 
 
-def _load_scenario_arg(command: str, scenario_arg: str):
-    from jaxnav import scenario as scenario_mod
+#: Plots ``jaxnav run --plots`` writes beside the .npz: suffix → what it shows.
+RUN_PLOTS = {
+    "map": "the flown path (and the external INS' estimate) over the hillshaded terrain, with the waypoints",
+    "errors": "the external INS' position, velocity and attitude errors vs time (external INS on only)",
+    "altitude": "true altitude and the ground below vs time",
+    "gcas": "terrain profile, trajectory height and GCAS activity vs time",
+}
 
-    if os.path.exists(scenario_arg):
-        return scenario_mod.load_scenario(scenario_arg)
-    if scenario_arg in scenario_mod.list_scenarios():
-        return scenario_mod.load_example(scenario_arg)
-    raise SystemExit(f"{command}: {scenario_arg!r} is neither a scenario file nor a shipped example "
-                     f"(shipped: {', '.join(scenario_mod.list_scenarios())})")
+
+def _write_run_plots(sc, log, npz_path: str) -> list[str]:
+    """The evaluation plots of one flight (:mod:`jaxnav.plots`), each saved atomically as ``<stem>_<plot>.png``."""
+    from jaxnav import _files, plots
+
+    stem = npz_path[:-4] if npz_path.endswith(".npz") else npz_path
+    ext_ins = sc.simulation.subsystems.external_ins
+    grid = sc.terrain_grid()
+    figs = {"map": plots.plot_map(grid, log, waypoints=sc.route_pytree(), estimated="ins" if ext_ins else None,
+                                  title=f"{sc.name}: flown path over {grid.name}")}  # fmt: skip
+    if ext_ins:
+        figs["errors"] = plots.plot_nav_errors(log, title=f"{sc.name}: external INS errors")
+    figs["altitude"] = plots.plot_altitude(log, title=f"{sc.name}: altitude and ground")
+    figs["gcas"] = plots.plot_gcas(log, title=f"{sc.name}: GCAS")
+    written = []
+    for name, fig in figs.items():
+        written.append(_files.save_figure(fig, f"{stem}_{name}.png", dpi=110))
+    return written
 
 
 def _montecarlo(args) -> int:
@@ -423,22 +537,34 @@ def _montecarlo(args) -> int:
             jax.config.update("jax_num_cpu_devices", n_dev)
     except Exception:  # noqa: BLE001 — an already started backend keeps its devices
         pass
-    if args.coordinator:
+    if args.coordinator:  # before anything starts a JAX backend
         # several hosts (or local processes): jax.distributed gives each its process index
         jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.process_count,
                                    process_id=args.process_index)  # fmt: skip
-    from jaxnav import montecarlo
+    from jaxnav.studies import montecarlo
 
+    sc = _load_scenario_arg("montecarlo", args.scenario)  # after jax.distributed: loading may start JAX
+    if args.n is None:
+        args.n = int(sc.montecarlo.draws)
+    out = args.out or os.path.join("jaxnav_out", f"{sc.name}_mc")
+    # everything checkable before compiling: the folder, the chunking, identical draws
+    if args.chunk is None and sc.montecarlo.chunk_size is not None and sc.montecarlo.chunk_size % args.lanes:
+        raise CliError(f"montecarlo: the scenario's montecarlo.chunk_size = {sc.montecarlo.chunk_size} is not a "
+                       f"multiple of --lanes {args.lanes}; allowed: give --chunk (a multiple of --lanes) or change "
+                       "the scenario")  # fmt: skip
+    reason = montecarlo.identical_draws_reason(sc) if args.n > 1 else None
+    if reason and not args.force:
+        raise CliError(f"montecarlo: all {args.n} draws of {sc.name!r} would be identical because {reason}, so the "
+                       "study's spread would be 0; give the sensors random errors, or --force to run it anyway")  # fmt: skip
+    montecarlo.check_writable_folder(out, "montecarlo: --out folder")
     if not args.no_cache:
         montecarlo.enable_compilation_cache(args.cache_dir)
-    sc = _load_scenario_arg("montecarlo", args.scenario)
-    out = args.out or os.path.join("jaxnav_out", f"{sc.name}_mc")
     devices = jax.local_devices()[: args.devices] if args.devices else None
     t0 = time.perf_counter()
     try:
         res = montecarlo.run_study(
             sc, args.n, out, max_time_s=args.max_time, decimate=args.decimate, chunk_size=args.chunk, lanes=args.lanes,
-            devices=devices, seed=args.seed,
+            devices=devices, seed=args.seed, force=args.force,
             # under jax.distributed the study takes this process' share from JAX itself
             process_index=None if args.coordinator else args.process_index,
             process_count=None if args.coordinator else args.process_count,
@@ -449,8 +575,9 @@ def _montecarlo(args) -> int:
               file=sys.stderr)  # fmt: skip
         return 130
     if res is None:
-        print(f"process {args.process_index} of {args.process_count}: its chunks are done; the result is written "
-              f"by the process that completes the last chunk ({out})")  # fmt: skip
+        print(f"process {args.process_index} of {args.process_count}: the chunks it could take are done; the others "
+              f"are claimed by other processes, and the result is written by the process that completes the last "
+              f"chunk ({out})")  # fmt: skip
         return 0
     print(res.summary())
     fig_path = os.path.join(out, "rms.png")
@@ -460,8 +587,75 @@ def _montecarlo(args) -> int:
     return 0
 
 
+def _seconds(text: str) -> float:
+    """argparse type of --max-time: a finite number of seconds > 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not (math.isfinite(x) and x > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return x
+
+
+def _debug_wanted(argv) -> bool:
+    return "--debug" in (argv or []) or os.environ.get("JAXNAV_DEBUG", "").strip() not in ("", "0")
+
+
+def _raised_in_jaxnav(exc: BaseException) -> bool:
+    """Whether the innermost frame of ``exc``'s traceback is jaxnav code (a check with a message, not a bug)."""
+    tb = exc.__traceback__
+    last = None
+    while tb is not None:
+        last = tb.tb_frame.f_code.co_filename
+        tb = tb.tb_next
+    root = os.path.dirname(os.path.abspath(__file__))
+    return last is not None and os.path.abspath(last).startswith(root + os.sep)
+
+
+def _print_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The ``jaxnav`` command line; returns the exit status.
+
+    A mistake (invalid scenario, missing file, bad value) is printed as one
+    message on stderr — a :class:`jaxnav.scenario.ScenarioError` keeps its
+    one line per field — with exit status 1; usage errors exit with 2
+    (argparse). ``--debug`` (before the command) or ``JAXNAV_DEBUG=1`` shows
+    the traceback instead.
+    """
+    import warnings
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = _debug_wanted(argv)
+    argv = [a for a in argv if a != "--debug"]  # accepted anywhere on the line
+    if debug:
+        return _main(argv)
+    from jaxnav.scenario import ScenarioError
+
+    with warnings.catch_warnings():
+        warnings.showwarning = _print_warning
+        try:
+            return _main(argv)
+        except (CliError, ScenarioError) as exc:
+            print(f"jaxnav: {exc}", file=sys.stderr)
+        except (ValueError, TypeError) as exc:
+            if not (str(exc) and _raised_in_jaxnav(exc)):
+                raise
+            print(f"jaxnav: {exc}", file=sys.stderr)
+        except OSError as exc:
+            where = f": {exc.filename!r}" if getattr(exc, "filename", None) else ""
+            print(f"jaxnav: {exc.strerror or exc}{where}", file=sys.stderr)
+        print("(run with --debug or JAXNAV_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 1
+
+
+def _main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="jaxnav", description="jaxnav command line (also: python -m jaxnav)")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error (also: environment variable JAXNAV_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
     p_demo = sub.add_parser("demo", help="end-to-end demonstration (prints results, writes plots)")
     p_demo.add_argument("--out", default="jaxnav_out", help="output folder for plots (default: jaxnav_out)")
@@ -476,19 +670,28 @@ def main(argv: list[str] | None = None) -> int:
                         help="IMU errors of the closed-loop study: a preset drawn per draw, or 'scenario' for "
                         "simple_ins' own deterministic ones (default tactical)")
     p_run = sub.add_parser("run", help="one closed-loop flight of a scenario (TOML file or shipped example name)")
-    p_run.add_argument("scenario", help="path to a scenario .toml, or a shipped example (e.g. simple_ins)")
-    p_run.add_argument("--max-time", type=float, default=None,
-                       help="simulated time in s (default: the scenario's max_time_s, or 600)")
-    p_run.add_argument("--decimate", type=int, default=10, help="major steps per logged row (default 10)")
+    p_run.add_argument("scenario", help="path to a scenario file, or a shipped example (e.g. simple_ins)")
+    p_run.add_argument("--max-time", type=_seconds, default=None,
+                       help="simulated time in s (default: the scenario's max_time_s, or 600 s when that is -1)")
+    p_run.add_argument("--decimate", type=int, default=None,
+                       help="major steps per logged row (default: the gcd of the scenario's "
+                            "simulation.outputs aero_decimation and nav_decimation)")  # fmt: skip
     p_run.add_argument("--draw", type=int, default=0, help="sensor-error draw index (default 0)")
-    p_run.add_argument("--out", default=None, help="results .npz (default jaxnav_out/<name>.npz)")
+    p_run.add_argument("--out", default=None,
+                       help="results .npz, or a folder for <folder>/<name>.npz (default jaxnav_out/<name>.npz)")
+    p_run.add_argument("--plots", action="store_true",
+                       help="also write the evaluation plots beside the .npz: <name>_" + ", <name>_".join(RUN_PLOTS)
+                       + " (.png)")  # fmt: skip
     p_mc = sub.add_parser("montecarlo", help="Monte Carlo study of a scenario: RMS errors over N sensor-error draws")
-    p_mc.add_argument("scenario", help="path to a scenario .toml, or a shipped example (e.g. simple_ins)")
+    p_mc.add_argument("scenario", help="path to a scenario file, or a shipped example (e.g. simple_ins)")
     p_mc.add_argument("-n", type=int, default=None, help="number of draws (default: the scenario's montecarlo.draws)")
     p_mc.add_argument("--out", default=None, help="study folder (default jaxnav_out/<name>_mc); rerun to resume")
-    p_mc.add_argument("--max-time", type=float, default=None, help="flight time in s (default: scenario, or 600)")
+    p_mc.add_argument("--max-time", type=_seconds, default=None,
+                      help="flight time in s (default: the scenario's, or 600 s when that is -1)")
     p_mc.add_argument("--decimate", type=int, default=100, help="major steps per logged time (default 100)")
-    p_mc.add_argument("--chunk", type=int, default=None, help="draws per vmapped call (default from memory)")
+    p_mc.add_argument("--chunk", type=int, default=None,
+                      help="draws per chunk file, a multiple of --lanes (default: the scenario's montecarlo.chunk_size, "
+                           "else a checkpoint about every minute: jaxnav.studies.montecarlo.default_chunk_size)")  # fmt: skip
     p_mc.add_argument("--lanes", type=int, default=64, help="draws per compiled call (default 64); results are "
                       "bit-identical for the same value")
     p_mc.add_argument("--devices", type=int, default=0, help="CPU devices to shard over (default: one per core)")
@@ -498,6 +701,8 @@ def main(argv: list[str] | None = None) -> int:
     p_mc.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                       help="start jax.distributed with this coordinator (process 0's address), --process-count "
                            "processes, this one --process-index")  # fmt: skip
+    p_mc.add_argument("--force", action="store_true",
+                      help="run a study even when all its draws are identical (no random sensor errors)")
     p_mc.add_argument("--progress", action="store_true", help="progress lines even when not on a terminal")
     p_mc.add_argument("--quiet", action="store_true", help="no progress line")
     p_mc.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
@@ -511,21 +716,23 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"-n must be >= 1, got {args.n}")
         if args.chunk is not None and args.chunk < 1:
             parser.error(f"--chunk must be >= 1, got {args.chunk}")
+        if args.chunk is not None and args.chunk % args.lanes:
+            parser.error(f"--chunk must be a multiple of --lanes {args.lanes}, got {args.chunk}")
+        if args.seed is not None and args.seed < 0:
+            parser.error(f"--seed must be >= 0, got {args.seed}")
+        if args.devices < 0:
+            parser.error(f"--devices must be >= 0, got {args.devices}")
         if not 0 <= args.process_index < args.process_count:
             parser.error(f"--process-index must be in [0, {args.process_count}), got {args.process_index}")
         if args.coordinator is not None and not args.coordinator.rpartition(":")[2].isdigit():
             parser.error(f"--coordinator must be HOST:PORT, got {args.coordinator!r}")
-        if args.n is None:
-            args.n = int(_load_scenario_arg("montecarlo", args.scenario).montecarlo.draws)
         return _montecarlo(args)
     if args.command == "run":
-        if args.decimate < 1:
+        if args.decimate is not None and args.decimate < 1:
             parser.error(f"--decimate must be >= 1, got {args.decimate}")
-        if args.max_time is not None and not args.max_time > 0:
-            parser.error(f"--max-time must be > 0, got {args.max_time}")
         if args.draw < 0:
             parser.error(f"--draw must be >= 0, got {args.draw}")
-        return _run_scenario(args.scenario, args.max_time, args.decimate, args.out, args.draw)
+        return _run_scenario(args.scenario, args.max_time, args.decimate, args.out, args.draw, args.plots)
     if args.command == "demo":
         if args.batch < 1:
             parser.error(f"--batch must be >= 1, got {args.batch}")

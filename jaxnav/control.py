@@ -102,7 +102,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import rotations as _rot
+from jaxnav.math import rotations as _rot
 from jaxnav.aircraft.f16 import (
     STANDARD_GRAVITY_MPS2,
     F16Config,
@@ -111,9 +111,9 @@ from jaxnav.aircraft.f16 import (
     F16Params,
     default_params,
 )
-from jaxnav.aircraft.flat_earth import FlatEarthState, flat_earth_derivative, flat_earth_outputs
-from jaxnav.integrate.rk4 import rk4_step
-from jaxnav.interp import interp1d, interp2d
+from jaxnav.aircraft.flat_earth import FlatEarthState, flat_earth_outputs
+from jaxnav.math.interp import interp1d, interp2d
+from jaxnav._config import f64 as _f
 
 __all__ = [
     "MODE_WAYPOINT",
@@ -123,7 +123,6 @@ __all__ = [
     "AutopilotParams",
     "AutopilotState",
     "LinearizerTables",
-    "FlatEarthTrajectory",
     "build_linearizer_tables",
     "default_linearizer_tables",
     "write_default_linearizer_tables",
@@ -134,7 +133,6 @@ __all__ = [
     "measurements_from_flat_earth",
     "command_from_guidance",
     "autopilot_step",
-    "simulate_flat_earth",
 ]
 
 MODE_WAYPOINT = 0
@@ -144,10 +142,6 @@ MODE_LOADFACTOR = 1
 
 _DEG = math.pi / 180.0
 _F = jnp.float64
-
-
-def _f(x) -> jax.Array:
-    return jnp.asarray(x, dtype=_F)
 
 
 # ---------------------------------------------------------------------------
@@ -365,7 +359,7 @@ def build_linearizer_tables(params: F16Params, airspeeds_mps, alt_m, *, g_mps2=S
     """Elevator lineariser tables from level trims (thesis §4.3.2).
 
     For each airspeed V_k a wings-level, level trim at ``alt_m``
-    (:func:`jaxnav.trim.trim_core`, Stevens & Lewis 3rd ed. §3.6) gives the
+    (:func:`jaxnav.aircraft.trim.trim_core`, Stevens & Lewis 3rd ed. §3.6) gives the
     equilibrium elevator δe_k and angle of attack α_k; the tables are
     L_V: V_k ↦ δe_k and, ordered by α, δe(α): α_k ↦ δe_k. Runs one
     vmapped, jit-compiled trim (a few seconds).
@@ -383,7 +377,7 @@ def build_linearizer_tables(params: F16Params, airspeeds_mps, alt_m, *, g_mps2=S
     Raises:
         ValueError: for a bad airspeed axis or when a trim does not converge.
     """
-    from jaxnav.trim import trim_core  # composition floor; imported on use
+    from jaxnav.aircraft.trim import trim_core  # composition floor; imported on use
     from jaxnav.aircraft.flat_earth import airspeed_alpha_beta
 
     v = np.asarray(airspeeds_mps, dtype=np.float64)
@@ -500,7 +494,7 @@ def write_default_linearizer_tables(path=None) -> str:
         entries.append(entry)
     data = {
         "description": "Elevator lineariser tables (thesis §4.3.2) of jaxnav.control.default_linearizer_tables: "
-        "wings-level level trims of jaxnav.aircraft.default_params(xcg) (Stevens & Lewis F-16) by jaxnav.trim.trim_core.",
+        "wings-level level trims of jaxnav.aircraft.default_params(xcg) (Stevens & Lewis F-16) by jaxnav.aircraft.trim.trim_core.",
         "units": {"airspeed_mps": "m/s", "elevator_trim_rad": "rad", "alpha_trim_rad": "rad", "alpha_rad": "rad",
                   "elevator_vs_alpha_rad": "rad", "alt_m": "m", "xcg": "fraction of mean aerodynamic chord"},
         "regenerate": "python -c \"from jaxnav import control; control.write_default_linearizer_tables()\"",
@@ -594,7 +588,7 @@ def throttle_for_thrust(thrust_N, alt_m, mach, engine: F16EngineParams) -> jax.A
 def default_autopilot_params(aircraft: F16Params | None = None, tables: LinearizerTables | None = None) -> AutopilotParams:
     """Default autopilot gains, tuned for the F-16 model at x_cg = 0.35.
 
-    Tuned in closed loop (:func:`simulate_flat_earth`) over 120–280 m/s and
+    Tuned in closed loop (:func:`jaxnav.studies.flat_earth.simulate_flat_earth`) over 120–280 m/s and
     500–5000 m; see ``tests/test_control.py`` for the responses that hold.
 
     Args:
@@ -866,86 +860,3 @@ def autopilot_step(
         lf_roll_integral_rads=jnp.where(lf, ilf, zero),
     )
     return new_state, F16Controls(throttle, elevator, aileron, rudder)
-
-
-# ---------------------------------------------------------------------------
-# Closed-loop flat-earth harness
-# ---------------------------------------------------------------------------
-
-
-class FlatEarthTrajectory(NamedTuple):
-    """Logged closed-loop flight, one row per major step (after the step).
-
-    Attributes:
-        state: :class:`jaxnav.aircraft.flat_earth.FlatEarthState`, leading axis N.
-        controls: :class:`jaxnav.aircraft.F16Controls` applied over each step, (N,).
-        measurements: :class:`AutopilotMeasurements` used at each step, (N, ...).
-        ap_state: :class:`AutopilotState` after each step, (N,).
-    """
-
-    state: FlatEarthState
-    controls: F16Controls
-    measurements: AutopilotMeasurements
-    ap_state: AutopilotState
-
-
-def simulate_flat_earth(
-    state0: FlatEarthState,
-    ap_state0: AutopilotState,
-    commands: AutopilotCommand,
-    ap_params: AutopilotParams,
-    aircraft: F16Params,
-    *,
-    config: F16Config = F16Config(),
-    g_mps2=STANDARD_GRAVITY_MPS2,
-    substeps: int = 1,
-) -> FlatEarthTrajectory:
-    """Fly the F-16 over a flat earth under the autopilot (hybrid closed loop).
-
-    ``lax.scan`` over N major steps of T = ``ap_params.dt_s``: at step k the
-    autopilot reads the true measurements (:func:`measurements_from_flat_earth`)
-    and ``commands[k]``, then RK4 (``substeps`` steps) integrates
-    :func:`jaxnav.aircraft.flat_earth.flat_earth_derivative` over T with the
-    controls held (zero-order hold, as the thesis' Simulink model).
-    Pure: jit, vmap and grad it from outside.
-
-    Args:
-        state0: initial :class:`jaxnav.aircraft.flat_earth.FlatEarthState`.
-        ap_state0: initial :class:`AutopilotState`.
-        commands: :class:`AutopilotCommand` whose leaves have a leading axis N
-            (one command per major step).
-        ap_params: :class:`AutopilotParams`.
-        aircraft: :class:`jaxnav.aircraft.F16Params`.
-        config: static :class:`jaxnav.aircraft.F16Config`.
-        g_mps2: () gravity [m/s²].
-        substeps: static number of RK4 steps per major step (≥ 1).
-
-    Returns:
-        :class:`FlatEarthTrajectory` with N rows.
-
-    Raises:
-        ValueError: for a bad ``substeps`` or commands without a time axis.
-    """
-    if not isinstance(substeps, int) or substeps < 1:
-        raise ValueError(f"simulate_flat_earth: substeps must be an integer >= 1, got {substeps!r}")
-    if not isinstance(commands, AutopilotCommand) or jnp.ndim(commands.mode) != 1:
-        raise ValueError("simulate_flat_earth: commands must be an AutopilotCommand with a leading time axis")
-    T = ap_params.dt_s
-
-    def field(t, y, u):
-        return flat_earth_derivative(y, u, aircraft, config, g_mps2)
-
-    def body(carry, cmd):
-        x, s = carry
-        prev = F16Controls(*(jnp.zeros((), _F) for _ in range(4)))
-        meas = measurements_from_flat_earth(x, prev, aircraft, config, g_mps2)
-        s, u = autopilot_step(s, cmd, meas, ap_params)
-        h = T / substeps
-        y = x
-        for _ in range(substeps):
-            y = rk4_step(field, 0.0, y, u, h)
-        return (y, s), FlatEarthTrajectory(y, u, meas, s)
-
-    # checkpointed body: reverse-mode memory does not grow with the flight's length
-    _, traj = jax.lax.scan(jax.checkpoint(body), (state0, ap_state0), commands)
-    return traj

@@ -10,7 +10,7 @@
   that reads back to the same float64 (IEEE 754-2008 §5.12.2), booleans as
   0/1.
 * :func:`study_to_npz` / :func:`study_to_csv` — a
-  :class:`jaxnav.montecarlo.StudyResult`'s statistics against time.
+  :class:`jaxnav.studies.montecarlo.StudyResult`'s statistics against time.
 * :func:`to_netcdf` — a log or study as a netCDF file via xarray (an
   optional dependency, installed with ``pip install 'jaxnav[netcdf]'``).
 * :func:`to_kml` — flown and planned paths and waypoints for Google Earth
@@ -20,6 +20,11 @@
   ``Placemark`` with a ``Point``. KML's altitude is above mean sea level;
   jaxnav's is above the WGS-84 ellipsoid and is written unchanged (the
   geoid undulation, tens of metres, is not applied).
+
+Every writer is atomic: the file is written under a temporary name in the
+target's folder and then renamed over the target (:func:`jaxnav._files.atomic_write`,
+``os.replace``), so a kill or a full disk never leaves a half-written result
+and never destroys an earlier one.
 
 Only NumPy and the standard library are needed except for netCDF.
 """
@@ -34,8 +39,12 @@ import xml.etree.ElementTree as ET
 from typing import Any
 
 import numpy as np
+from jaxnav._files import atomic_write
 
 __all__ = [
+    "OUTPUT_FIELDS",
+    "SELECTABLE_LOG_FIELDS",
+    "output_arrays",
     "log_columns",
     "to_npz",
     "from_npz",
@@ -62,6 +71,10 @@ def _sim():
     from jaxnav import sim
 
     return sim
+
+
+def _npz_path(path: str) -> str:
+    return path if path.endswith(".npz") else path + ".npz"
 
 
 def _check_path(path, what: str) -> str:
@@ -147,11 +160,14 @@ def _fmt(x) -> str:
 
 
 def _write_csv(path: str, header: list[str], columns: list[np.ndarray]) -> None:
-    with open(path, "w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        for row in zip(*[c.tolist() for c in columns]):
-            w.writerow([_fmt(x) for x in row])
+    def write(tmp):
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            for row in zip(*[c.tolist() for c in columns]):
+                w.writerow([_fmt(x) for x in row])
+
+    atomic_write(path, write)
 
 
 # ---------------------------------------------------------------------------
@@ -171,7 +187,7 @@ def to_npz(result_or_log, path) -> None:
 
     Args:
         result_or_log: :class:`jaxnav.sim.RunResult` or :class:`jaxnav.sim.SimLog` of one trajectory.
-        path: output file (NumPy adds ``.npz`` if missing).
+        path: output file (``.npz`` is added if missing, as NumPy does).
 
     Raises:
         ValueError: for another object type, a batched log or a bad path.
@@ -183,7 +199,7 @@ def to_npz(result_or_log, path) -> None:
     if result is not None:
         arrays.update(_health_arrays(result))
     arrays["units_json"] = np.asarray(json.dumps(units, ensure_ascii=False))
-    np.savez(path, **arrays)
+    atomic_write(_npz_path(path), lambda tmp: np.savez(tmp, **arrays))
 
 
 def from_npz(path):
@@ -233,36 +249,171 @@ def to_csv(log, path) -> None:
 
 
 # ---------------------------------------------------------------------------
+# workspace outputs of a scenario (thesis §5.2.4)
+# ---------------------------------------------------------------------------
+
+#: Thesis workspace-output name (:data:`jaxnav.scenario.AERO_OUTPUTS`, :data:`jaxnav.scenario.NAV_OUTPUTS`)
+#: → (key written, :class:`jaxnav.sim.SimLog` field or a derived quantity, component or None, unit).
+#: Derived, not logged: ``u``, ``v``, ``w`` (body velocity, from the logged airspeed V, α, β:
+#: u = V cos α cos β, v = V sin β, w = V sin α cos β — the inverse of the F-16 model's
+#: α = atan2(w, u), β = asin(v / V); no wind) and ``thrust`` (jaxnav.aircraft.engine_thrust_N of
+#: the logged power level, altitude and Mach number, the model's own tables and air data).
+OUTPUT_FIELDS: dict[str, tuple[str, str, int | None, str]] = {
+    "alpha": ("alpha_rad", "alpha_rad", None, "rad"),
+    "beta": ("beta_rad", "beta_rad", None, "rad"),
+    "load_factor_x": ("load_factor_x_g0", "load_factor_b", 0, "g0"),
+    "load_factor_y": ("load_factor_y_g0", "load_factor_b", 1, "g0"),
+    "load_factor_z": ("load_factor_z_g0", "load_factor_b", 2, "g0"),
+    "u": ("u_mps", "<body velocity>", 0, "m/s"),
+    "v": ("v_mps", "<body velocity>", 1, "m/s"),
+    "w": ("w_mps", "<body velocity>", 2, "m/s"),
+    "p": ("p_radps", "omega_b_radps", 0, "rad/s"),
+    "q": ("q_radps", "omega_b_radps", 1, "rad/s"),
+    "r": ("r_radps", "omega_b_radps", 2, "rad/s"),
+    "thrust": ("thrust_N", "<thrust>", None, "N"),
+    "elevator": ("elevator_rad", "elevator_rad", None, "rad"),
+    "aileron": ("aileron_rad", "aileron_rad", None, "rad"),
+    "rudder": ("rudder_rad", "rudder_rad", None, "rad"),
+    "lat": ("lat_rad", "lat_rad", None, "rad"),
+    "lon": ("lon_rad", "lon_rad", None, "rad"),
+    "alt": ("alt_m", "alt_m", None, "m"),
+    "vel_north": ("vel_north_mps", "vel_ned_mps", 0, "m/s"),
+    "vel_east": ("vel_east_mps", "vel_ned_mps", 1, "m/s"),
+    "vel_down": ("vel_down_mps", "vel_ned_mps", 2, "m/s"),
+    "yaw": ("yaw_rad", "euler_rad", 0, "rad"),
+    "pitch": ("pitch_rad", "euler_rad", 1, "rad"),
+    "roll": ("roll_rad", "euler_rad", 2, "rad"),
+    "ground_alt": ("ground_m", "ground_m", None, "m"),
+}
+#: Log fields some thesis output name selects; every other log field (external INS errors,
+#: supervisor differences, airspeed, throttle, power, GCAS, waypoint index, active) is always written.
+SELECTABLE_LOG_FIELDS = frozenset(f for _, f, _, _ in OUTPUT_FIELDS.values() if not f.startswith("<"))
+
+
+def _rows_every(time_s: np.ndarray, step_s: float) -> np.ndarray:
+    """Indices of the logged rows whose time is a whole multiple of ``step_s``."""
+    k = time_s / step_s
+    return np.flatnonzero(np.abs(k - np.round(k)) < 1e-6)
+
+
+def output_arrays(result, scenario, decimate: int) -> dict[str, np.ndarray]:
+    """The arrays a run of ``scenario`` writes, honouring ``simulation.outputs`` (thesis §5.2.4).
+
+    * ``time_s`` and every log field no output name selects
+      (:data:`SELECTABLE_LOG_FIELDS`), at every logged row;
+    * the selected aerodynamic outputs (``outputs.aero``) under their keys of
+      :data:`OUTPUT_FIELDS`, at the rows whose time is a multiple of
+      ``aero_decimation`` major steps, with their times in ``time_aero_s``;
+      the navigational ones (``outputs.nav``) likewise with ``nav_decimation``
+      and ``time_nav_s``;
+    * ``units__<key>`` for every array, and ``health__<flag>`` (nested flags joined with ``__``).
+
+    Args:
+        result: the :class:`jaxnav.sim.RunResult` of the run (one trajectory).
+        scenario: its :class:`jaxnav.scenario.Scenario`.
+        decimate: major steps per logged row of the run.
+
+    Returns:
+        name → NumPy array.
+
+    Raises:
+        ValueError: when ``aero_decimation`` or ``nav_decimation`` is not a
+            multiple of ``decimate`` (the run's log does not hold those rows).
+    """
+    sim = _sim()
+    log, res = _as_log(result, "output_arrays")
+    arrays = _log_arrays(log)
+    out_cfg = scenario.simulation.outputs
+    for field in ("aero_decimation", "nav_decimation"):
+        d = int(getattr(out_cfg, field))
+        if d % decimate:
+            raise ValueError(
+                f"simulation.outputs.{field} = {d} major steps is not a multiple of the run's logging "
+                f"(every {decimate} major steps); allowed: a logging interval that divides {d} (e.g. --decimate "
+                f"{math.gcd(d, decimate)}), or change the scenario's {field}"
+            )
+    T = float(scenario.simulation.major_step_s)
+    out = {k: v for k, v in arrays.items() if k not in SELECTABLE_LOG_FIELDS}
+    units = {k: sim.LOG_UNITS[k] for k in out}
+    derived = {}
+
+    def source(field):
+        if field == "<body velocity>":
+            if field not in derived:
+                V, a, b = arrays["airspeed_mps"], arrays["alpha_rad"], arrays["beta_rad"]
+                derived[field] = np.stack([V * np.cos(a) * np.cos(b), V * np.sin(b), V * np.sin(a) * np.cos(b)], -1)
+            return derived[field]
+        if field == "<thrust>":
+            if field not in derived:
+                derived[field] = _thrust_N(arrays, scenario)
+            return derived[field]
+        return arrays[field]
+
+    for group, names, dec in (("aero", out_cfg.aero, out_cfg.aero_decimation), ("nav", out_cfg.nav, out_cfg.nav_decimation)):
+        rows = _rows_every(arrays["time_s"], dec * T)
+        out[f"time_{group}_s"] = arrays["time_s"][rows]
+        units[f"time_{group}_s"] = f"s, times of the {group} outputs (every {dec} major steps)"
+        for name in names:
+            key, field, comp, unit = OUTPUT_FIELDS[name]
+            v = source(field)[rows]
+            out[key] = v if comp is None else v[:, comp]
+            units[key] = f"{unit}, thesis output {name!r}, at time_{group}_s"
+    for k, u in units.items():
+        out[f"units__{k}"] = np.array(u)
+    if res is not None:
+        out.update(_health_arrays(res))
+    return out
+
+
+def _thrust_N(arrays, scenario) -> np.ndarray:
+    import jax
+
+    from jaxnav.aircraft import air_data, engine_thrust_N
+
+    from jaxnav.studies.setup import closed_loop_setup
+
+    setup = closed_loop_setup(scenario)
+    params, cfg = setup.params.aircraft, setup.config.f16
+    if not cfg.thrust:
+        return np.zeros_like(arrays["power_pct"])
+
+    def one(pow_pct, alt_m, vt):
+        return engine_thrust_N(pow_pct, alt_m, air_data(vt, alt_m, params, cfg.atmosphere).mach, params)
+
+    return np.asarray(jax.jit(jax.vmap(one))(arrays["power_pct"], arrays["alt_m"], arrays["airspeed_mps"]))
+
+
+# ---------------------------------------------------------------------------
 # Monte Carlo studies
 # ---------------------------------------------------------------------------
 
 
 def _check_study(study, func: str):
-    from jaxnav import montecarlo
+    from jaxnav.studies import montecarlo
 
     if not isinstance(study, montecarlo.StudyResult):
-        raise ValueError(f"{func}: expected a jaxnav.montecarlo.StudyResult; got {type(study).__name__}")
+        raise ValueError(f"{func}: expected a jaxnav.studies.montecarlo.StudyResult; got {type(study).__name__}")
     return study
 
 
 def _study_unit(name: str) -> str:
-    from jaxnav import montecarlo
+    from jaxnav.studies import montecarlo
 
     return "m" if name == montecarlo.HORIZONTAL else _unit(name)
 
 
 def study_to_npz(study, path) -> None:
-    """Write a :class:`jaxnav.montecarlo.StudyResult` to one ``.npz`` file.
+    """Write a :class:`jaxnav.studies.montecarlo.StudyResult` to one ``.npz`` file.
 
     Keys: ``time_s``, ``used``, ``percentiles``, ``<stat>__<variable>`` for
     stat in rms, mean, std, max_abs, pct, final (the arrays of the study),
     ``flag__<name>``, and ``meta_json`` (variables, units, failed draws,
     counts, seed, scenario), the layout of the study folder's
-    ``result.npz`` (so :func:`jaxnav.montecarlo.load_result` reads it when
+    ``result.npz`` (so :func:`jaxnav.studies.montecarlo.load_result` reads it when
     it is named ``result.npz``).
 
     Args:
-        study: :class:`jaxnav.montecarlo.StudyResult`.
+        study: :class:`jaxnav.studies.montecarlo.StudyResult`.
         path: output file.
 
     Raises:
@@ -270,10 +421,10 @@ def study_to_npz(study, path) -> None:
     """
     s = _check_study(study, "study_to_npz")
     path = _check_path(path, ".npz")
-    from jaxnav import montecarlo
+    from jaxnav.studies import montecarlo
 
     arrays = montecarlo.result_arrays(s, extra_meta=dict(units={k: _study_unit(k) for k in s.variables}))
-    np.savez(path, **arrays)
+    atomic_write(_npz_path(path), lambda tmp: np.savez(tmp, **arrays))
 
 
 def study_to_csv(study, path) -> None:
@@ -284,7 +435,7 @@ def study_to_csv(study, path) -> None:
     component j: ``<stat>__v[j] [unit]`` (no ``[j]`` for scalar variables).
 
     Args:
-        study: :class:`jaxnav.montecarlo.StudyResult`.
+        study: :class:`jaxnav.studies.montecarlo.StudyResult`.
         path: output file.
 
     Raises:
@@ -332,7 +483,7 @@ def to_netcdf(log_or_study, path) -> None:
     components gets dimensions (``time``, ``<field>_component``); booleans
     are stored as int8 (netCDF-3 has no bool). Each variable's ``units``
     attribute is its unit and ``long_name`` its :data:`jaxnav.sim.LOG_UNITS`
-    text. A :class:`jaxnav.montecarlo.StudyResult` becomes variables
+    text. A :class:`jaxnav.studies.montecarlo.StudyResult` becomes variables
     ``<stat>__<variable>`` on ``time`` (and ``percentile`` for ``pct``),
     ``final__<variable>`` and the flags on ``draw``.
 
@@ -344,7 +495,7 @@ def to_netcdf(log_or_study, path) -> None:
         ImportError: when xarray is not installed (``pip install 'jaxnav[netcdf]'``).
         ValueError: for another object type or a bad path.
     """
-    from jaxnav import montecarlo
+    from jaxnav.studies import montecarlo
 
     path = _check_path(path, "netCDF")
     if isinstance(log_or_study, montecarlo.StudyResult):
@@ -352,7 +503,7 @@ def to_netcdf(log_or_study, path) -> None:
     else:
         log, _ = _as_log(log_or_study, "to_netcdf")
         ds = _log_dataset(log, _import_xarray())
-    ds.to_netcdf(path)
+    atomic_write(path, ds.to_netcdf)
 
 
 def _nc_values(v: np.ndarray) -> np.ndarray:
@@ -386,7 +537,7 @@ def _study_dataset(s, xr) -> Any:
     coords = {"time_s": ("time", np.asarray(s.time_s), {"units": "s"}),
               "percentile": ("percentile", np.asarray(s.percentiles, np.float64), {"units": "%"})}  # fmt: skip
     attrs = dict(scenario=s.scenario, seed=int(s.seed), n_draws=int(s.n_draws), n_used=int(s.n_used),
-                 failed=json.dumps(s.failed), source="jaxnav.montecarlo")  # fmt: skip
+                 failed=json.dumps(s.failed), source="jaxnav.studies.montecarlo")  # fmt: skip
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
@@ -502,4 +653,4 @@ def to_kml(path, *, flown=None, planned=None, waypoints=None, name: str = "jaxna
             ET.SubElement(pt, q("coordinates")).text = _coords_text([lat], [lon], [alt])
     tree = ET.ElementTree(root)
     ET.indent(tree)
-    tree.write(path, encoding="utf-8", xml_declaration=True)
+    atomic_write(path, lambda tmp: tree.write(tmp, encoding="utf-8", xml_declaration=True))

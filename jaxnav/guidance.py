@@ -70,7 +70,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import earth, rotations
+from jaxnav.math import earth, rotations
+from jaxnav._config import f64 as _f64
 
 __all__ = [
     "G0_MPS2",
@@ -463,10 +464,6 @@ def init_guidance_state() -> GuidanceState:
 # --- course control (4.5)-(4.13) ------------------------------------------------------
 
 
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.float64)
-
-
 def _safe_norm2(north_m, east_m) -> jax.Array:
     """√(n² + e²) with a finite (zero) gradient at the origin."""
     d2 = north_m * north_m + east_m * east_m
@@ -707,7 +704,7 @@ def predict_position(lat_rad, lon_rad, alt_m, vel_ned_mps, horizon_s, *, first_o
         first_order: static option; ``True`` scales with the thesis' first-order radii.
 
     Returns:
-        :class:`jaxnav.earth.Geodetic` of the predicted point.
+        :class:`jaxnav.math.earth.Geodetic` of the predicted point.
     """
     v = _f64(vel_ned_mps)
     if v.shape != (3,):
@@ -773,7 +770,7 @@ def guidance_step(
     In order:
 
     1. **switching**: with the active waypoint i, offsets (4.5)–(4.6) from
-       :func:`jaxnav.earth.delta_north_east_m` (scaled at the aircraft);
+       :func:`jaxnav.math.earth.delta_north_east_m` (scaled at the aircraft);
        if √(n² + e²) < tolerance_i the index advances; reaching the last
        waypoint sets ``finished`` and stores the current yaw for the hold;
     2. **course** for the (new) active waypoint: ψ_D (4.7), dψ (4.8),

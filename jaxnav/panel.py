@@ -25,7 +25,7 @@ displays*; App. B §3.4). jaxnav keeps the simulation pure and traced
   terrain below the aircraft (``ground_m``);
 * **GCAS warning lamp**: red while ``gcas_active`` (GCAS has control, thesis
   §4.2.2), dark otherwise;
-* **moving map**: the terrain (:class:`jaxnav.terrain.TerrainGrid`) around
+* **moving map**: the terrain (:class:`jaxnav.math.terrain.TerrainGrid`) around
   the aircraft, the track flown so far and the aircraft symbol pointing
   along the heading; longitude on x, latitude on y [deg], with the aspect
   1 / cos(latitude) so that distances north and east have the same scale.
@@ -105,12 +105,12 @@ def _check_index(i, n: int) -> int:
 def _check_grid(grid):
     if grid is None:
         return None
-    from jaxnav import terrain
+    from jaxnav.math import terrain
 
     if isinstance(grid, str):
         return terrain.load_terrain(grid)
     if not isinstance(grid, terrain.TerrainGrid):
-        raise ValueError(f"grid must be a jaxnav.terrain.TerrainGrid, a terrain name or None; got {type(grid).__name__}")
+        raise ValueError(f"grid must be a jaxnav.math.terrain.TerrainGrid, a terrain name or None; got {type(grid).__name__}")
     return grid
 
 
@@ -142,7 +142,7 @@ class InstrumentPanel:
     Args:
         fig: a :class:`matplotlib.figure.Figure` to draw in.
         log: a :class:`jaxnav.sim.SimLog` of one trajectory (leading axis: rows).
-        grid: a :class:`jaxnav.terrain.TerrainGrid` or shipped terrain name for
+        grid: a :class:`jaxnav.math.terrain.TerrainGrid` or shipped terrain name for
             the moving map, or ``None`` (track only).
         map_half_width_m: half the side of the moving map's window [m] (> 0).
         altitude_span_m: altitude shown above and below the centre of the tape [m] (> 0).
@@ -257,7 +257,7 @@ class InstrumentPanel:
         # moving map
         ax = self.ax_map
         if self.grid is not None:
-            from jaxnav import terrain
+            from jaxnav.math import terrain
 
             s, n, w, e = terrain.bounds_deg(self.grid)
             hl = 0.5 * math.degrees(float(self.grid.dlat_rad))
@@ -399,7 +399,7 @@ def draw_panel(fig, log, i, grid=None, **kwargs) -> InstrumentPanel:
         fig: an empty :class:`matplotlib.figure.Figure`.
         log: a :class:`jaxnav.sim.SimLog` of one trajectory.
         i: row index (−n ≤ i < n).
-        grid: terrain for the moving map (:class:`jaxnav.terrain.TerrainGrid`,
+        grid: terrain for the moving map (:class:`jaxnav.math.terrain.TerrainGrid`,
             a shipped terrain name, or ``None``).
         kwargs: further :class:`InstrumentPanel` options.
 

@@ -13,7 +13,7 @@ in a desktop window and in an ipympl notebook.
 Map coordinates: x is the longitude λ [deg], y the geodetic latitude l
 [deg] (``Waypoint.lon_deg = xdata``, ``Waypoint.lat_deg = ydata``, taken
 unchanged from the click's data coordinates), on the extent of the
-scenario's :class:`jaxnav.terrain.TerrainGrid`, with the aspect
+scenario's :class:`jaxnav.math.terrain.TerrainGrid`, with the aspect
 1 / cos(l_mid) so that north and east distances have the same scale.
 
 Mouse and keys on the map (handlers :meth:`FlightPlanner.on_press`,
@@ -37,7 +37,7 @@ right click                report the ground height (bilinear, thesis (5.4)) and
 After every change the preliminary path is recomputed with
 :func:`jaxnav.planning.plan_route` (thesis §5.1) from the scenario's initial
 position, altitude, heading ψ0 = ``initial.yaw_deg`` and airspeed
-|v_B| (wings level, as :func:`jaxnav.sim.setup_from_scenario` trims it),
+|v_B| (wings level, as :func:`jaxnav.studies.setup.closed_loop_setup` trims it with ``initial.start = "trim"``),
 and drawn with its crash point, warnings and arrival times.
 """
 
@@ -59,9 +59,9 @@ class TerrainProbe(NamedTuple):
 
     Fields:
         lat_deg, lon_deg: the clicked point [deg] (y and x data coordinates).
-        height_m: ground height there, :func:`jaxnav.terrain.height_m` [m].
-        terrain_type: type code, :func:`jaxnav.terrain.terrain_type_at`.
-        terrain_type_name: its name in :data:`jaxnav.terrain.TERRAIN_TYPES`.
+        height_m: ground height there, :func:`jaxnav.math.terrain.height_m` [m].
+        terrain_type: type code, :func:`jaxnav.math.terrain.terrain_type_at`.
+        terrain_type_name: its name in :data:`jaxnav.math.terrain.TERRAIN_TYPES`.
         on_map: whether the point lies on the grid (else the height is the edge's).
     """
 
@@ -379,22 +379,22 @@ class FlightPlanner:
     def probe_point(self, lon_deg, lat_deg) -> TerrainProbe:
         """Ground height and terrain type at (lon_deg, lat_deg) (thesis (5.4), §5.1); stored in ``probe``.
 
-        h from :func:`jaxnav.terrain.height_m` (bilinear), type from
-        :func:`jaxnav.terrain.terrain_type_at` (nearest node).
+        h from :func:`jaxnav.math.terrain.height_m` (bilinear), type from
+        :func:`jaxnav.math.terrain.terrain_type_at` (nearest node).
 
         Raises:
             ValueError: for non-numeric coordinates.
         """
         import jax.numpy as jnp
 
-        from jaxnav import terrain
+        from jaxnav.math import terrain
 
         lon = _number("lon_deg", lon_deg, -360.0, 360.0)
         lat = _number("lat_deg", lat_deg, -90.0, 90.0)
         la = jnp.asarray(math.radians(lat), jnp.float64)
         lo = jnp.asarray(math.radians(lon), jnp.float64)
-        h = float(terrain.height_m(self.grid, la, lo))
-        code = int(terrain.terrain_type_at(self.grid, la, lo))
+        h = float(terrain.height_m(self.grid, la, lo, off_grid="clamp"))
+        code = int(terrain.terrain_type_at(self.grid, la, lo, off_grid="clamp"))
         on = bool(terrain.inside(self.grid, la, lo))
         self.probe = TerrainProbe(lat, lon, h, code, terrain.TERRAIN_TYPES.get(code, f"type {code}"), on)
         if self._probe_artist is not None:
@@ -621,7 +621,7 @@ class FlightPlanner:
         self._say(f"new waypoints: {label} mode")
 
     def _set_scenario(self, s) -> None:
-        from jaxnav import terrain
+        from jaxnav.math import terrain
 
         self._base = s
         self._wps = list(s.route)

@@ -25,7 +25,7 @@ thesis' planner it
   the aircraft turns or pitches, otherwise ``dt_max_s`` (2 s);
 * computes the **new states** from these: the heading rate of the turn,
   the position along the arc flown in the step, and the terrain height below
-  by bilinear interpolation (thesis (5.4), :func:`jaxnav.terrain.height_m`).
+  by bilinear interpolation (thesis (5.4), :func:`jaxnav.math.terrain.height_m`).
 
 Heading rate. The roll and the body yaw rate are filtered separately, so in a
 transient they need not agree. The heading rate is the rate of the
@@ -44,7 +44,7 @@ New position. Over a step the heading changes by Δψ = ½ (ψ̇_k + ψ̇_{k+1})
 change: the chord has length V̄ cos γ̄ T · sin(Δψ/2)/(Δψ/2) and the direction
 ψ_k + Δψ/2, with V̄, γ̄ the step averages; the climb is V̄ sin γ̄ T. The chord
 is turned into latitude and longitude with the WGS-84 metres per radian at
-the step's mid-point (:func:`jaxnav.earth.north_east_m_per_rad`). The
+the step's mid-point (:func:`jaxnav.math.earth.north_east_m_per_rad`). The
 heading, measured from the local north, also turns by the convergence of the
 meridians, Δλ sin l (the vertical transport rate −v_E tan l / (R_E + h) of
 thesis (3.8) integrated over the step; 0.09 % of the turn rate in a 3.7 km
@@ -75,7 +75,8 @@ layer :func:`plan_route` builds the route from degrees, runs the jitted core
 and writes a :class:`PlanReport` with the warnings in words.
 
 Example:
-    >>> from jaxnav import planning, terrain
+    >>> from jaxnav import planning
+    >>> from jaxnav.math import terrain
     >>> grid = terrain.flat_terrain(0.0, (58.0, 58.5, 15.0, 16.0))
     >>> path, report = planning.plan_route(
     ...     [{"lat_deg": 58.30, "lon_deg": 15.5, "alt_m": 1000.0, "airspeed_mps": 200.0}],
@@ -97,8 +98,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import earth, guidance, terrain
+from jaxnav.math import earth, terrain
+from jaxnav import guidance
 from jaxnav.guidance import GuidanceParams, Route
+from jaxnav._config import f64 as _f64
 
 __all__ = [
     "PlannerParams",
@@ -114,10 +117,6 @@ __all__ = [
     "plan",
     "plan_route",
 ]
-
-
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.float64)
 
 
 # --- parameters and start -------------------------------------------------------------------
@@ -551,7 +550,7 @@ def _check_plan_inputs(route, start, grid, params, guidance_params, first_order_
     if not isinstance(start, PlanStart):
         raise ValueError(f"start must be a PlanStart (see make_start); got {type(start).__name__}")
     if not isinstance(grid, terrain.TerrainGrid):
-        raise ValueError(f"terrain must be a jaxnav.terrain.TerrainGrid; got {type(grid).__name__}")
+        raise ValueError(f"terrain must be a jaxnav.math.terrain.TerrainGrid; got {type(grid).__name__}")
     if not isinstance(params, PlannerParams):
         raise ValueError(f"params must be a PlannerParams; got {type(params).__name__}")
     if not isinstance(guidance_params, GuidanceParams):
@@ -603,7 +602,7 @@ def plan(
     Args:
         route: :class:`jaxnav.guidance.Route` (from ``make_route``).
         start: :class:`PlanStart`, the initial state.
-        grid: :class:`jaxnav.terrain.TerrainGrid` for heights below the path.
+        grid: :class:`jaxnav.math.terrain.TerrainGrid` for heights below the path.
         params: :class:`PlannerParams` (poles, step rule, margins, max_steps).
         guidance_params: :class:`jaxnav.guidance.GuidanceParams` of the
             closed loop whose path is predicted (``gcas_enabled`` is ignored).
@@ -1029,8 +1028,8 @@ def plan_route(
             degrees as accepted by :func:`jaxnav.guidance.make_route`.
         start: a :class:`PlanStart`, or a mapping in degrees as accepted by
             :func:`make_start`.
-        terrain_map: a :class:`jaxnav.terrain.TerrainGrid` or the name of a
-            shipped terrain (:data:`jaxnav.terrain.TERRAIN_NAMES`).
+        terrain_map: a :class:`jaxnav.math.terrain.TerrainGrid` or the name of a
+            shipped terrain (:data:`jaxnav.math.terrain.TERRAIN_NAMES`).
         params: :class:`PlannerParams` (default ``PlannerParams()``).
         guidance_params: :class:`jaxnav.guidance.GuidanceParams` (default
             ``GuidanceParams()``).

@@ -18,7 +18,7 @@ simulator exported:
   control — :func:`plot_gcas`;
 * the Monte Carlo RMS estimates of ``batchsim`` (App. B §4.2) —
   :func:`plot_mc_rms` (RMS, mean ± σ, percentile fans of a
-  :class:`jaxnav.montecarlo.StudyResult`) and :func:`plot_rms_vs_sigma`
+  :class:`jaxnav.studies.montecarlo.StudyResult`) and :func:`plot_rms_vs_sigma`
   (a filter's RMS error against a noise σ);
 * the linearisation sigma plot (thesis §4.1, Figs. 4.1–4.2) —
   :func:`plot_sigma`.
@@ -26,8 +26,17 @@ simulator exported:
 Every function builds its figure with :class:`matplotlib.figure.Figure` (or
 draws into the ``ax``/``fig`` it is given) and returns the Figure; none
 selects a backend or shows a window. Inputs are converted to NumPy float64
-on the host. Angles are drawn in degrees (positions) or milliradians
-(attitude errors); everything else in SI units.
+on the host.
+
+What the figures say is taken from one table, :data:`jaxnav.labels.QUANTITIES`
+(beside the SI units of :data:`jaxnav.sim.LOG_UNITS`): every axis label is a
+quantity in words with the unit it is drawn in ("north position error [m]",
+"attitude error ψ [mrad]"), and every value is drawn converted to that unit
+by the table's factor (angles in degrees, small attitude errors in
+milliradians, along-track distance in km). Time axes end at the first and
+last sample; the ground below a height profile is filled down to the axes'
+lower edge; legends list only labelled artists that show data; terrain maps
+carry an elevation colour bar.
 """
 
 from __future__ import annotations
@@ -52,8 +61,7 @@ __all__ = [
     "activation_intervals",
 ]
 
-_NED = ("north", "east", "down")
-#: Colours of the terrain types (:data:`jaxnav.terrain.TERRAIN_TYPES`) drawn over the hillshade.
+#: Colours of the terrain types (:data:`jaxnav.math.terrain.TERRAIN_TYPES`) drawn over the hillshade.
 _TYPE_RGBA = {0: (0.25, 0.45, 0.85, 0.75), 2: (0.85, 0.2, 0.85, 0.6)}
 
 
@@ -80,6 +88,65 @@ def _ax_figure(ax, fig, figsize, **subplot_kw):
         return ax.get_figure(), ax
     f = _new_figure(fig, figsize)
     return f, f.add_subplot(**subplot_kw)
+
+
+def _labels():
+    from jaxnav import labels
+
+    return labels
+
+
+def _has_data(artist) -> bool:
+    """Whether an artist shows anything: a line with a finite point, a collection with a vertex, any patch."""
+    from matplotlib.collections import Collection
+    from matplotlib.lines import Line2D
+
+    if isinstance(artist, Line2D):
+        data = artist.get_data_3d() if hasattr(artist, "get_data_3d") else artist.get_data()
+        cols = [np.asarray(c, dtype=np.float64).ravel() for c in data]
+        if any(c.size == 0 for c in cols) or len({c.size for c in cols}) != 1:
+            return False
+        return bool(np.any(np.all([np.isfinite(c) for c in cols], axis=0)))
+    if isinstance(artist, Collection):
+        return any(len(p.vertices) for p in artist.get_paths())
+    return True
+
+
+def _legend(ax, extra=(), **kwargs):
+    """A legend of the artists with a label in words that show data (plus ``extra`` (handle, label) pairs).
+
+    Labels that are empty or start with an underscore (matplotlib's "no
+    legend" convention) and artists without data are left out; no legend is
+    made when nothing remains. Returns the Legend or None.
+    """
+    handles, texts = ax.get_legend_handles_labels()
+    keep = [(h, t) for h, t in zip(handles, texts) if isinstance(t, str) and t.strip() and not t.startswith("_")
+            and _has_data(h)]  # fmt: skip
+    keep += [(h, t) for h, t in extra if t.strip() and not t.startswith("_")]
+    if not keep:
+        return None
+    return ax.legend([h for h, _ in keep], [t for _, t in keep], **kwargs)
+
+
+def _x_to_data(ax, xs) -> None:
+    """Time (or distance) axis limits at the first and last sample (no margin past the data)."""
+    xs = np.asarray(xs, dtype=np.float64)
+    xs = xs[np.isfinite(xs)]
+    if xs.size and xs.min() < xs.max():
+        ax.set_xlim(float(xs.min()), float(xs.max()))
+
+
+def _fill_ground(ax, xs, ground, **kwargs):
+    """Fill below a terrain profile down to the axes' lower y limit (drawn beneath everything else).
+
+    The y limits are fixed first (autoscaled to the lines already drawn) so
+    that the fill's lower edge is the axes' lower edge: the ground is solid
+    to the bottom of the plot.
+    """
+    lo, hi = ax.get_ylim()
+    poly = ax.fill_between(xs, lo, ground, lw=0, zorder=0.9, gid="ground fill", **kwargs)
+    ax.set_ylim(lo, hi)
+    return poly
 
 
 def _array(name: str, value, ndim: tuple[int, ...], trailing: int | None = None) -> np.ndarray:
@@ -127,7 +194,7 @@ def along_track_m(lat_rad, lon_rad, alt_m) -> np.ndarray:
 
     with the WGS-84 meridian and prime-vertical radii R_N, R_E at the
     midpoint of each segment (the north/east metre scaling of thesis (4.6),
-    :func:`jaxnav.earth.north_east_m_per_rad`) — a chord sum, exact in the
+    :func:`jaxnav.math.earth.north_east_m_per_rad`) — a chord sum, exact in the
     limit of closely spaced samples.
 
     Args:
@@ -141,7 +208,7 @@ def along_track_m(lat_rad, lon_rad, alt_m) -> np.ndarray:
     Raises:
         ValueError: for non 1-D or mismatched inputs.
     """
-    from jaxnav import earth
+    from jaxnav.math import earth
 
     lat = _array("lat_rad", lat_rad, (1,))
     lon = _array("lon_rad", lon_rad, (1,))
@@ -178,7 +245,7 @@ def estimated_lat_lon_rad(log) -> tuple[np.ndarray, np.ndarray]:
     Raises:
         ValueError: when ``log`` lacks the fields.
     """
-    from jaxnav import earth
+    from jaxnav.math import earth
 
     d = _log_fields(log, ("lat_rad", "lon_rad", "alt_m", "ins_pos_err_ned_m"), "estimated_lat_lon_rad")
     s = earth.north_east_m_per_rad(d["lat_rad"].astype(np.float64), d["alt_m"].astype(np.float64))
@@ -223,7 +290,10 @@ def plot_nav_errors(log, *, fig=None, title: str | None = None):
     δv = v̂ − v in NED [m/s] and the attitude error vector ψ
     (Ĉ = (I − [ψ×]) C, Titterton & Weston §12.3.1) in NED [mrad]. Line j of
     each panel is component j (north, east, down) of ``log.ins_pos_err_ned_m``,
-    ``log.ins_vel_err_ned_mps`` and 1000 · ``log.ins_psi_rad``.
+    ``log.ins_vel_err_ned_mps`` and ``log.ins_psi_rad`` in the display unit of
+    :data:`jaxnav.labels.QUANTITIES` (ψ: 10³ · rad = mrad); the y labels
+    ("position error [m]", …) and legends come from the same table, the time
+    axis spans the logged times.
 
     Args:
         log: a :class:`jaxnav.sim.SimLog` (leading axis: logged times).
@@ -239,22 +309,33 @@ def plot_nav_errors(log, *, fig=None, title: str | None = None):
     d = _log_fields(log, ("time_s", "ins_pos_err_ned_m", "ins_vel_err_ned_mps", "ins_psi_rad"), "plot_nav_errors")
     f = _new_figure(fig, (8.0, 7.0))
     axes = f.subplots(3, 1, sharex=True)
+    lab = _labels()
     t = d["time_s"].astype(np.float64)
-    panels = (
-        ("ins_pos_err_ned_m", 1.0, "position error [m]"),
-        ("ins_vel_err_ned_mps", 1.0, "velocity error [m/s]"),
-        ("ins_psi_rad", 1e3, "attitude error ψ [mrad]"),
-    )
-    for ax, (name, scale, ylabel) in zip(axes, panels):
-        x = d[name].astype(np.float64)
-        for j, comp in enumerate(_NED):
-            ax.plot(t, scale * x[:, j], label=comp)
-        ax.set_ylabel(ylabel)
+    for ax, name in zip(axes, ("ins_pos_err_ned_m", "ins_vel_err_ned_mps", "ins_psi_rad")):
+        x = lab.to_display(name, d[name])
+        for j, comp in enumerate(lab.component_names(name)):
+            ax.plot(t, x[:, j], label=comp)
+        ax.set_ylabel(lab.axis_label(name))
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper left", fontsize="small")
-    axes[-1].set_xlabel("time [s]")
+        _legend(ax, loc="upper left", fontsize="small")
+        _x_to_data(ax, t)
+    axes[-1].set_xlabel(lab.axis_label("time_s"))
     f.suptitle(title or "External INS errors")
     return f
+
+
+def _continuous_angles(true_att: np.ndarray, est_att: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(yaw, pitch, roll) [rad] without ±π jumps.
+
+    Yaw and roll of the truth unwrapped, the estimate at truth + wrap(est − truth)
+    with wrap(x) = x − 2π·round(x / 2π); pitch ∈ [−π/2, π/2] is left as is.
+    """
+    a, b = true_att.copy(), est_att.copy()
+    for j in (0, 2):
+        a[:, j] = np.unwrap(true_att[:, j])
+        diff = est_att[:, j] - true_att[:, j]
+        b[:, j] = a[:, j] + (diff - 2.0 * np.pi * np.round(diff / (2.0 * np.pi)))
+    return a, b
 
 
 def plot_true_vs_estimated(
@@ -266,9 +347,9 @@ def plot_true_vs_estimated(
     est_vel,
     est_att,
     *,
-    pos_labels: Sequence[str] = ("north [m]", "east [m]", "down [m]"),
-    vel_labels: Sequence[str] = ("v north [m/s]", "v east [m/s]", "v down [m/s]"),
-    att_labels: Sequence[str] = ("yaw [rad]", "pitch [rad]", "roll [rad]"),
+    pos_labels: Sequence[str] | None = None,
+    vel_labels: Sequence[str] | None = None,
+    att_labels: Sequence[str] | None = None,
     fig=None,
     title: str | None = None,
 ):
@@ -277,17 +358,29 @@ def plot_true_vs_estimated(
     The Evaluation Tool's first three buttons: each quantity "true against
     the estimated data" — here a 3 × 3 grid, rows position / velocity /
     attitude, columns the three components; in every axes line 0 is the
-    truth x_j(t) and line 1 the estimate x̂_j(t), drawn as given (no
-    conversion: pass the units the labels name). A pair given as
+    truth x_j(t) and line 1 the estimate x̂_j(t). A pair given as
     ``None``/``None`` leaves its row out. Works for any estimate: the
-    external INS, a filter-corrected INS, GPS.
+    external INS, a filter-corrected INS, GPS. The time axis spans ``time_s``.
+
+    Units: by default the inputs are SI — position NED [m] from a point,
+    velocity NED [m/s], attitude (yaw, pitch, roll) [rad] — and are drawn in
+    the display units of :data:`jaxnav.labels.QUANTITIES` (entries
+    ``pos_ned_m``, ``vel_ned_mps``, ``euler_rad``: metres, m/s, degrees) with
+    its labels ("north position [m]", "yaw angle [deg]", …). Yaw and roll
+    are drawn without the ±180° jumps: the true angle is unwrapped
+    (``numpy.unwrap``) and the estimate drawn as truth + (x̂ − x) wrapped to
+    (−180°, 180°], so a heading through south is one continuous line and
+    the gap between the lines stays the estimation error. A row whose
+    labels are given is drawn as given, unconverted and not unwrapped: the
+    labels must then name the units of the values passed.
 
     Args:
         time_s: (n,) times [s].
-        true_pos, est_pos: (n, 3) position (e.g. NED metres from a point) or None.
-        true_vel, est_vel: (n, 3) velocity or None.
-        true_att, est_att: (n, 3) attitude (e.g. yaw, pitch, roll) or None.
-        pos_labels, vel_labels, att_labels: three y-labels (with units) per row.
+        true_pos, est_pos: (n, 3) position NED [m] (e.g. from a point) or None.
+        true_vel, est_vel: (n, 3) velocity NED [m/s] or None.
+        true_att, est_att: (n, 3) attitude (yaw, pitch, roll) [rad] or None.
+        pos_labels, vel_labels, att_labels: None (labels and conversion from
+            the table) or three y-labels with units for values drawn as given.
         fig: optional Figure to draw into.
         title: optional figure title.
 
@@ -299,10 +392,12 @@ def plot_true_vs_estimated(
             ``time_s``, only one of a true/estimated pair, no pair at all or
             labels that are not three strings.
     """
+    lab = _labels()
     t = _array("time_s", time_s, (1,))
     rows = []
-    for kind, tr, es, labels in (("pos", true_pos, est_pos, pos_labels), ("vel", true_vel, est_vel, vel_labels),
-                                 ("att", true_att, est_att, att_labels)):  # fmt: skip
+    for kind, tr, es, labels, quantity in (("pos", true_pos, est_pos, pos_labels, "pos_ned_m"),
+                                           ("vel", true_vel, est_vel, vel_labels, "vel_ned_mps"),
+                                           ("att", true_att, est_att, att_labels, "euler_rad")):  # fmt: skip
         if tr is None and es is None:
             continue
         if (tr is None) != (es is None):
@@ -310,9 +405,16 @@ def plot_true_vs_estimated(
         a = _array(f"true_{kind}", tr, (2,), 3)
         b = _array(f"est_{kind}", es, (2,), 3)
         _same_length(t.shape[0], **{f"true_{kind}": a, f"est_{kind}": b})
+        if labels is None:
+            if kind == "att":
+                a, b = _continuous_angles(a, b)
+            a, b = lab.to_display(quantity, a), lab.to_display(quantity, b)
+            labels = tuple(lab.axis_label(quantity, j) for j in range(3))
+        elif isinstance(labels, str):
+            raise ValueError(f"{kind}_labels must be three strings or None, got {labels!r}")
         labels = tuple(labels)
-        if len(labels) != 3 or not all(isinstance(s, str) for s in labels):
-            raise ValueError(f"{kind}_labels must be three strings, got {labels!r}")
+        if len(labels) != 3 or not all(isinstance(x, str) and x.strip() for x in labels):
+            raise ValueError(f"{kind}_labels must be three non-empty strings or None, got {labels!r}")
         rows.append((a, b, labels))
     if not rows:
         raise ValueError("plot_true_vs_estimated: at least one of the pos/vel/att pairs must be given, got none")
@@ -325,10 +427,11 @@ def plot_true_vs_estimated(
             ax.plot(t, b[:, j], "r--", lw=1.0, label="estimated")
             ax.set_ylabel(labels[j])
             ax.grid(True, alpha=0.3)
+            _x_to_data(ax, t)
             if i == 0 and j == 0:
-                ax.legend(loc="best", fontsize="small")
+                _legend(ax, loc="best", fontsize="small")
     for j in range(3):
-        axes[-1, j].set_xlabel("time [s]")
+        axes[-1, j].set_xlabel(lab.axis_label("time_s"))
     f.suptitle(title or "True and estimated navigation states")
     return f
 
@@ -339,10 +442,10 @@ def plot_true_vs_estimated(
 
 
 def _check_grid(grid, func: str):
-    from jaxnav import terrain
+    from jaxnav.math import terrain
 
     if not isinstance(grid, terrain.TerrainGrid):
-        raise ValueError(f"{func}: grid must be a jaxnav.terrain.TerrainGrid, got {type(grid).__name__}")
+        raise ValueError(f"{func}: grid must be a jaxnav.math.terrain.TerrainGrid, got {type(grid).__name__}")
     return grid
 
 
@@ -370,15 +473,30 @@ def _waypoints_deg(waypoints) -> np.ndarray:
     return np.array(out, dtype=np.float64)
 
 
-def _hillshade_rgb(elev: np.ndarray, dx_m: float, dy_m: float, vert_exag: float) -> np.ndarray:
-    from matplotlib import colormaps
-    from matplotlib.colors import LightSource, Normalize
+def _elevation_norm(elev: np.ndarray):
+    """The colour scale of the terrain: the ``terrain`` colormap over the elevations' range [m]."""
+    from matplotlib.colors import Normalize
 
     lo, hi = float(np.min(elev)), float(np.max(elev))
-    norm = Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1.0)
+    return Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1.0)
+
+
+def _hillshade_rgb(elev: np.ndarray, dx_m: float, dy_m: float, vert_exag: float) -> np.ndarray:
+    from matplotlib import colormaps
+    from matplotlib.colors import LightSource
+
     ls = LightSource(azdeg=315.0, altdeg=45.0)
-    return ls.shade(elev, cmap=colormaps["terrain"], norm=norm, blend_mode="soft", vert_exag=vert_exag,
-                    dx=dx_m, dy=dy_m)  # fmt: skip
+    return ls.shade(elev, cmap=colormaps["terrain"], norm=_elevation_norm(elev), blend_mode="soft",
+                    vert_exag=vert_exag, dx=dx_m, dy=dy_m)  # fmt: skip
+
+
+def _elevation_colorbar(f, ax, elev: np.ndarray, **kwargs):
+    """Colour bar of the terrain colours, labelled "terrain elevation [m]" (the hillshade's colormap and range)."""
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+
+    sm = ScalarMappable(norm=_elevation_norm(elev), cmap=colormaps["terrain"])
+    return f.colorbar(sm, ax=ax, label=_labels().axis_label("elevation_m"), **kwargs)
 
 
 def _grid_arrays(grid):
@@ -391,7 +509,7 @@ def _grid_arrays(grid):
 
 def _cell_m(grid) -> tuple[float, float]:
     """(east, north) node spacing [m] at the grid's centre (thesis (4.6))."""
-    from jaxnav import earth
+    from jaxnav.math import earth
 
     lat_c = 0.5 * float(grid.lat_rad[0] + grid.lat_rad[-1])
     s = earth.north_east_m_per_rad(lat_c, 0.0)
@@ -418,9 +536,12 @@ def plot_map(
     length. The terrain is drawn as a hillshade (matplotlib
     :class:`~matplotlib.colors.LightSource`, sun from the north-west at 45°,
     elevation coloured with the ``terrain`` colormap) over the grid's extent;
-    nodes of type water or void (:data:`jaxnav.terrain.TERRAIN_TYPES`) are
-    overlaid in blue / magenta; ``contours`` > 0 adds that many elevation
-    contour levels. On top, in this order (each one :class:`Line2D`):
+    nodes of type water or void (:data:`jaxnav.math.terrain.TERRAIN_TYPES`) are
+    overlaid in blue / magenta (legend entries "water" / "void" when the grid
+    has them); ``contours`` > 0 adds that many elevation contour levels. A
+    colour bar beside the map gives the elevation of the colours
+    ("terrain elevation [m]", the colormap over the grid's elevation range).
+    On top, in this order (each one :class:`Line2D`):
 
     * ``log`` → the true path (``log.lon_rad``, ``log.lat_rad`` in degrees),
       label "true path";
@@ -433,15 +554,15 @@ def plot_map(
     * ``waypoints`` → circles numbered 0, 1, … (the indices of
       ``SimLog.wp_index`` and :class:`jaxnav.planning.PlanReport`),
       label "waypoints";
-    * ``landmarks`` → :class:`jaxnav.terrain.Landmark` triangles with names.
+    * ``landmarks`` → :class:`jaxnav.math.terrain.Landmark` triangles with names.
 
     Args:
-        grid: the :class:`jaxnav.terrain.TerrainGrid`.
+        grid: the :class:`jaxnav.math.terrain.TerrainGrid`.
         log: optional :class:`jaxnav.sim.SimLog`.
         planned: optional :class:`jaxnav.planning.PlannedPath`.
         waypoints: optional :class:`jaxnav.guidance.Route`, :class:`jaxnav.planning.PlanReport`
             or list of waypoints in degrees (dicts or tuples, as :func:`jaxnav.guidance.make_route`).
-        landmarks: optional sequence of :class:`jaxnav.terrain.Landmark`.
+        landmarks: optional sequence of :class:`jaxnav.math.terrain.Landmark`.
         estimated: optional ``"ins"`` or (lat_rad, lon_rad) arrays.
         contours: number of contour levels (0: none).
         ax: optional Axes to draw into.
@@ -455,7 +576,8 @@ def plot_map(
         ValueError: for a grid that is not a TerrainGrid, a bad log, plan,
             waypoint, landmark or estimated path, or a negative ``contours``.
     """
-    from jaxnav import planning, terrain
+    from jaxnav import planning
+    from jaxnav.math import terrain
 
     _check_grid(grid, "plot_map")
     if isinstance(contours, bool) or not isinstance(contours, (int, np.integer)) or contours < 0:
@@ -485,7 +607,7 @@ def plot_map(
     if landmarks is not None:
         for i, lm in enumerate(landmarks):
             if not isinstance(lm, terrain.Landmark):
-                raise ValueError(f"landmarks[{i}] must be a jaxnav.terrain.Landmark, got {lm!r}")
+                raise ValueError(f"landmarks[{i}] must be a jaxnav.math.terrain.Landmark, got {lm!r}")
             lms.append(lm)
 
     f, ax = _ax_figure(ax, fig, (8.0, 7.0))
@@ -495,8 +617,14 @@ def plot_map(
     extent = (lon[0] - hl_lon, lon[-1] + hl_lon, lat[0] - hl_lat, lat[-1] + hl_lat)
     ax.imshow(_hillshade_rgb(elev, dx, dy, 1.0), origin="lower", extent=extent, interpolation="nearest")
     overlay = np.zeros(types.shape + (4,))
+    type_handles = []
     for code, rgba in _TYPE_RGBA.items():
-        overlay[types == code] = rgba
+        here = types == code
+        overlay[here] = rgba
+        if here.any():
+            from matplotlib.patches import Patch
+
+            type_handles.append((Patch(facecolor=rgba, edgecolor="none"), terrain.TERRAIN_TYPES[code]))
     if overlay[..., 3].any():
         ax.imshow(overlay, origin="lower", extent=extent, interpolation="nearest")
     if contours:
@@ -525,11 +653,12 @@ def plot_map(
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_aspect(1.0 / math.cos(math.radians(0.5 * (lat[0] + lat[-1]))))
-    ax.set_xlabel("longitude [deg]")
-    ax.set_ylabel("latitude [deg]")
+    lab = _labels()
+    ax.set_xlabel(lab.axis_label("lon_rad"))
+    ax.set_ylabel(lab.axis_label("lat_rad"))
     ax.set_title(title or f"Position plot over terrain '{grid.name}'")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="best", fontsize="small")
+    _legend(ax, extra=type_handles, loc="best", fontsize="small")
+    _elevation_colorbar(f, ax, elev, shrink=0.85)
     return f
 
 
@@ -541,11 +670,14 @@ def plot_3d(grid, log, *, max_nodes: int = 80, margin: float = 0.15, fig=None, t
     each side (at least two nodes; clipped to the grid), subsampled to
     at most ``max_nodes`` per direction, and drawn as an
     :mod:`mpl_toolkits.mplot3d` surface coloured by a
-    :class:`~matplotlib.colors.LightSource` hillshade; the path is the line
-    (longitude [deg], latitude [deg], altitude [m]) of ``log`` (label "true path").
+    :class:`~matplotlib.colors.LightSource` hillshade, with its elevation
+    colour bar ("terrain elevation [m]", the colormap over the cropped
+    surface's range); the path is the line (longitude [deg], latitude [deg],
+    altitude [m]) of ``log`` (label "true path"). Axis labels come from
+    :data:`jaxnav.labels.QUANTITIES`.
 
     Args:
-        grid: the :class:`jaxnav.terrain.TerrainGrid`.
+        grid: the :class:`jaxnav.math.terrain.TerrainGrid`.
         log: a :class:`jaxnav.sim.SimLog`.
         max_nodes: largest number of surface nodes per direction (≥ 2).
         margin: widening of the path's box, a fraction ≥ 0 of its size.
@@ -598,11 +730,13 @@ def plot_3d(grid, log, *, max_nodes: int = 80, margin: float = 0.15, fig=None, t
     ax.plot_surface(LO, LA, z, facecolors=rgb, rstride=1, cstride=1, linewidth=0, antialiased=False, shade=False,
                     zorder=1)  # fmt: skip
     ax.plot(plon, plat, d["alt_m"].astype(np.float64), "r-", lw=2.0, label="true path", zorder=10)
-    ax.set_xlabel("longitude [deg]")
-    ax.set_ylabel("latitude [deg]")
-    ax.set_zlabel("altitude [m]")
+    lab = _labels()
+    ax.set_xlabel(lab.axis_label("lon_rad"))
+    ax.set_ylabel(lab.axis_label("lat_rad"))
+    ax.set_zlabel(lab.axis_label("alt_m"))
     ax.set_title(title or f"3-D path over terrain '{grid.name}'")
-    ax.legend(loc="upper left", fontsize="small")
+    _legend(ax, loc="upper left", fontsize="small")
+    _elevation_colorbar(f, ax, z, shrink=0.6, pad=0.1)
     return f
 
 
@@ -644,18 +778,23 @@ def plot_altitude(
     """Altitude and ground height below the aircraft, with crash and low-clearance warnings (thesis §5.1).
 
     Line 0 is the true altitude h (``log.alt_m``, label "altitude"), line 1
-    the terrain height h_t(l, L) below (``log.ground_m``, label "ground",
-    bilinear, thesis (5.4)), the ground filled below. Against time [s]
-    (``x="time"``) or the horizontal along-track distance [km]
-    (``x="distance"``, :func:`along_track_m`). Warnings of the preliminary
-    flight path (thesis §5.1, :func:`jaxnav.planning.plan_route`): each
+    the terrain height h_t(l, L) below (``log.ground_m``, label "terrain
+    height", bilinear, thesis (5.4)), the ground filled from it down to the
+    axes' lower edge. Against time [s] (``x="time"``) or the horizontal
+    along-track distance [km] (``x="distance"``, :func:`along_track_m`); the
+    x axis spans the logged samples. Warnings of the preliminary flight path
+    (thesis §5.1, :func:`jaxnav.planning.plan_route`): each
     :class:`jaxnav.planning.ClearanceWarning` stretch is shaded (label
     "planned clearance < margin") and each
     :class:`jaxnav.planning.CrashWarning` is a vertical red line at its
-    time (label "predicted crash"); with ``x="distance"`` their times are
-    mapped to the flown distance by linear interpolation in ``log.time_s``.
-    ``clearance_warning_m`` marks the logged samples with h − h_t below it
-    (orange dots, label "clearance < … m").
+    time (label "predicted crash"); only the part of a warning inside the
+    logged time span is drawn (a stretch is cut at the first/last logged
+    time; a warning wholly outside is left out). With ``x="distance"`` their
+    times are mapped to the flown distance by linear interpolation in
+    ``log.time_s``. ``clearance_warning_m`` marks the logged samples with
+    h − h_t below it (orange dots, label "clearance < … m"; in the legend only
+    when some sample is that low). Labels and units come from
+    :data:`jaxnav.labels.QUANTITIES`.
 
     Args:
         log: a :class:`jaxnav.sim.SimLog`.
@@ -679,52 +818,71 @@ def plot_altitude(
         raise ValueError(f"clearance_warning_m must be a finite number of metres or None, got {clearance_warning_m!r}")
     d = _log_fields(log, ("time_s", "lat_rad", "lon_rad", "alt_m", "ground_m"), "plot_altitude")
     crashes, stretches = _warning_items(warnings) if warnings is not None else ([], [])
+    lab = _labels()
     t = d["time_s"].astype(np.float64)
+    t_lo, t_hi = float(np.min(t)), float(np.max(t))
+    xs, xlabel = _profile_x(d, x)
     if x == "time":
-        xs, xlabel = t, "time [s]"
 
         def to_x(ts):
             return ts
     else:
-        s_km = along_track_m(d["lat_rad"], d["lon_rad"], d["alt_m"]) / 1e3
-        xs, xlabel = s_km, "along-track distance [km]"
 
         def to_x(ts):
-            return float(np.interp(ts, t, s_km))
+            return float(np.interp(ts, t, xs))
 
     f, ax = _ax_figure(ax, fig, (9.0, 4.0))
-    h, g = d["alt_m"].astype(np.float64), d["ground_m"].astype(np.float64)
-    ax.plot(xs, h, "b-", lw=1.5, label="altitude")
-    ax.plot(xs, g, color="saddlebrown", lw=1.2, label="ground")
-    ax.fill_between(xs, min(float(g.min()), float(h.min())) - 50.0, g, color="tan", alpha=0.6, lw=0)
-    for k, w in enumerate(stretches):
-        ax.axvspan(to_x(w.start_time_s), to_x(w.end_time_s), color="orange", alpha=0.25,
-                   label="planned clearance < margin" if k == 0 else None)  # fmt: skip
-    for k, c in enumerate(crashes):
-        ax.axvline(to_x(c.time_s), color="r", lw=1.5, label="predicted crash" if k == 0 else None)
+    h, g = lab.to_display("alt_m", d["alt_m"]), lab.to_display("ground_m", d["ground_m"])
+    ax.plot(xs, h, "b-", lw=1.5, label=lab.quantity("alt_m").label)
+    ax.plot(xs, g, color="saddlebrown", lw=1.2, label=lab.quantity("ground_m").label)
+    k = 0
+    for w in stretches:
+        a, b = max(float(w.start_time_s), t_lo), min(float(w.end_time_s), t_hi)
+        if a <= b:
+            ax.axvspan(to_x(a), to_x(b), color="orange", alpha=0.25,
+                       label="planned clearance < margin" if k == 0 else None)  # fmt: skip
+            k += 1
+    k = 0
+    for c in crashes:
+        if t_lo <= float(c.time_s) <= t_hi:
+            ax.axvline(to_x(c.time_s), color="r", lw=1.5, label="predicted crash" if k == 0 else None)
+            k += 1
     if clearance_warning_m is not None:
-        low = (h - g) < float(clearance_warning_m)
+        low = (d["alt_m"] - d["ground_m"]) < float(clearance_warning_m)
         ax.plot(xs[low], h[low], ".", color="darkorange", ms=5, label=f"clearance < {clearance_warning_m:g} m")
+    _x_to_data(ax, xs)
+    _fill_ground(ax, xs, g, color="tan", alpha=0.8)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("height [m]")
+    ax.set_ylabel(lab.axis_label("alt_m"))
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    ax.set_title(title or "Altitude and ground height")
+    _legend(ax, loc="best", fontsize="small")
+    ax.set_title(title or "Altitude and terrain height")
     return f
+
+
+def _profile_x(d: dict, x: str) -> tuple[np.ndarray, str]:
+    """(x values, x label) of a height profile: the logged times [s] or the along-track distance [km]."""
+    lab = _labels()
+    if x == "time":
+        return lab.to_display("time_s", d["time_s"]), lab.axis_label("time_s")
+    s_m = along_track_m(d["lat_rad"], d["lon_rad"], d["alt_m"])
+    return lab.to_display("along_track_m", s_m), lab.axis_label("along_track_m")
 
 
 def plot_gcas(log, *, x: str = "time", ax=None, fig=None, title: str | None = None):
     """The GCAS evaluation plot (thesis App. B §5.2, Fig. 5.2; GCAS thesis §4.2.2).
 
-    The terrain profile below the aircraft (line 0, ``log.ground_m``, filled,
-    label "terrain profile"), the trajectory height (line 1, ``log.alt_m``,
+    The terrain profile below the aircraft (line 0, ``log.ground_m``, filled
+    down to the axes' lower edge, label "terrain profile"), the trajectory
+    height (line 1, ``log.alt_m``,
     label "trajectory"), each period in which GCAS had control shaded from
     its first to its last logged sample with ``log.gcas_active`` (one
     ``axvspan`` per period, label "GCAS active") and the trajectory points
     logged while it had control marked (line 2, red dots, label
     "GCAS in control"; only when it activated). Against time [s] or the
-    along-track distance [km] (:func:`along_track_m`). The title gives the
-    number of activations.
+    along-track distance [km] (:func:`along_track_m`); the x axis spans the
+    logged samples, labels and units come from :data:`jaxnav.labels.QUANTITIES`.
+    The title gives the number of activations.
 
     Args:
         log: a :class:`jaxnav.sim.SimLog`.
@@ -740,26 +898,24 @@ def plot_gcas(log, *, x: str = "time", ax=None, fig=None, title: str | None = No
     """
     _check_choice("x", x, ("time", "distance"))
     d = _log_fields(log, ("time_s", "lat_rad", "lon_rad", "alt_m", "ground_m", "gcas_active"), "plot_gcas")
-    t = d["time_s"].astype(np.float64)
-    if x == "time":
-        xs, xlabel = t, "time [s]"
-    else:
-        xs, xlabel = along_track_m(d["lat_rad"], d["lon_rad"], d["alt_m"]) / 1e3, "along-track distance [km]"
+    lab = _labels()
+    xs, xlabel = _profile_x(d, x)
     active = d["gcas_active"].astype(bool)
-    h, g = d["alt_m"].astype(np.float64), d["ground_m"].astype(np.float64)
+    h, g = lab.to_display("alt_m", d["alt_m"]), lab.to_display("ground_m", d["ground_m"])
     f, ax = _ax_figure(ax, fig, (9.0, 4.5))
     ax.plot(xs, g, color="saddlebrown", lw=1.2, label="terrain profile")
-    ax.fill_between(xs, min(float(g.min()), float(h.min())) - 50.0, g, color="tan", alpha=0.7, lw=0)
     ax.plot(xs, h, "b-", lw=1.5, label="trajectory")
     periods = activation_intervals(xs, active)
     for k, (a, b) in enumerate(periods):
         ax.axvspan(a, b, color="red", alpha=0.15, label="GCAS active" if k == 0 else None)
     if periods:
         ax.plot(xs[active], h[active], "r.", ms=5, label="GCAS in control")
+    _x_to_data(ax, xs)
+    _fill_ground(ax, xs, g, color="tan", alpha=0.8)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("height [m]")
+    ax.set_ylabel(lab.axis_label("alt_m"))
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
+    _legend(ax, loc="best", fontsize="small")
     ax.set_title(title or f"GCAS evaluation: {len(periods)} activation(s)")
     return f
 
@@ -767,18 +923,6 @@ def plot_gcas(log, *, x: str = "time", ax=None, fig=None, title: str | None = No
 # ---------------------------------------------------------------------------
 # Monte Carlo and sigma plots
 # ---------------------------------------------------------------------------
-
-
-def _variable_unit(variable: str) -> tuple[str, float]:
-    """(unit label, scale) of an exported variable: radians are drawn in mrad."""
-    from jaxnav import sim
-
-    if variable == "ins_horiz_err_m":
-        return "m", 1.0
-    unit = sim.LOG_UNITS.get(variable, "-").split(",")[0].strip()
-    if unit == "rad":
-        return "mrad", 1e3
-    return unit, 1.0
 
 
 def plot_mc_rms(
@@ -795,7 +939,7 @@ def plot_mc_rms(
 
     For each component j of ``variable`` (one axes per component; one axes
     for a scalar variable such as ``ins_horiz_err_m``), over the n draws in
-    the statistics of a :class:`jaxnav.montecarlo.StudyResult`:
+    the statistics of a :class:`jaxnav.studies.montecarlo.StudyResult`:
 
     * line 0: RMS_j(t) = √(Σ_i x_ij(t)² / n) (label "RMS");
     * line 1: mean m_j(t) (label "mean");
@@ -805,10 +949,13 @@ def plot_mc_rms(
       100 − p_k when that level is in the study too (label "p–(100 − p) %"),
       and the median (when present) as a dotted line (label "median").
 
-    Radians are drawn in mrad, other variables in their :data:`jaxnav.sim.LOG_UNITS`.
+    Every value is drawn in the display unit of :data:`jaxnav.labels.QUANTITIES`
+    (radian errors in mrad, metres in m, …); each axes' y label is the
+    component in words with that unit ("north position error [m]"), the time
+    axis spans the study's logged times.
 
     Args:
-        result: a :class:`jaxnav.montecarlo.StudyResult`.
+        result: a :class:`jaxnav.studies.montecarlo.StudyResult`.
         variable: one of ``result.variables``.
         components: indices of the components to draw (default all).
         band: draw the mean ± σ band.
@@ -823,10 +970,10 @@ def plot_mc_rms(
         ValueError: for an object that is not a StudyResult, an unknown
             variable or a component index out of range.
     """
-    from jaxnav import montecarlo
+    from jaxnav.studies import montecarlo
 
     if not isinstance(result, montecarlo.StudyResult):
-        raise ValueError(f"result must be a jaxnav.montecarlo.StudyResult, got {type(result).__name__}")
+        raise ValueError(f"result must be a jaxnav.studies.montecarlo.StudyResult, got {type(result).__name__}")
     if variable not in result.variables:
         raise ValueError(f"variable must be one of the study's variables {tuple(result.variables)}, got {variable!r}")
     t = np.asarray(result.time_s, dtype=np.float64)
@@ -845,7 +992,9 @@ def plot_mc_rms(
         bad = [c for c in comps if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or not 0 <= c < n_comp]
         if not comps or bad:
             raise ValueError(f"components must be indices in 0…{n_comp - 1} of {variable!r}, got {components!r}")
-    unit, scale = _variable_unit(variable)
+    lab = _labels()
+    q = lab.quantity(variable)
+    scale = q.scale
     levels = tuple(float(p) for p in result.percentiles)
     pct = np.asarray(result.pct[variable], dtype=np.float64) if levels else None
     pairs = [(k, levels.index(100.0 - p)) for k, p in enumerate(levels) if p < 50.0 and (100.0 - p) in levels]
@@ -853,7 +1002,6 @@ def plot_mc_rms(
 
     f = _new_figure(fig, (8.0, 2.6 * len(comps) + 0.6))
     axes = f.subplots(len(comps), 1, sharex=True, squeeze=False)[:, 0]
-    names = _NED if n_comp == 3 else tuple(str(j) for j in range(n_comp))
     for ax, j in zip(axes, comps):
         m = scale * col(result.mean[variable], j)
         s = scale * col(result.std[variable], j)
@@ -867,12 +1015,18 @@ def plot_mc_rms(
                                 alpha=0.15 + 0.1 * n, lw=0, label=f"{levels[lo]:g}–{levels[hi]:g} %")  # fmt: skip
             if median is not None:
                 ax.plot(t, scale * col(pct[median], j), "k:", lw=1.0, label="median")
-        comp = "" if scalar else f" {names[j]}"
-        ax.set_ylabel(f"{variable}{comp} [{unit}]")
+        if scalar:
+            ylabel = lab.axis_label(variable)
+        elif len(q.component_labels) == n_comp:
+            ylabel = lab.axis_label(variable, j)
+        else:
+            ylabel = f"{q.label} [{j}] [{q.unit}]"
+        ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper left", fontsize="x-small")
-    axes[-1].set_xlabel("time [s]")
-    f.suptitle(title or f"{result.scenario}: {variable}, {result.n_used} of {result.n_draws} draws")
+        _legend(ax, loc="upper left", fontsize="x-small")
+        _x_to_data(ax, t)
+    axes[-1].set_xlabel(lab.axis_label("time_s"))
+    f.suptitle(title or f"{result.scenario}: {q.label}, {result.n_used} of {result.n_draws} draws")
     return f
 
 
@@ -937,8 +1091,7 @@ def plot_rms_vs_sigma(
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(True, which="both", alpha=0.3)
-    if labels is not None:
-        ax.legend(loc="best", fontsize="small")
+    _legend(ax, loc="best", fontsize="small")
     ax.set_title(title or "RMS error vs noise σ")
     return f
 
@@ -947,7 +1100,7 @@ def plot_sigma(freq_radps, singular_values, *, ax=None, fig=None, title: str = "
     """The linearisation sigma plot: singular values in dB against log frequency (thesis §4.1, Figs. 4.1–4.2).
 
     Line i is 20 log10 σ_i(G(jω)) against ω on a logarithmic axis, with
-    G(jω) = C (jωI − A)⁻¹ B + D (:func:`jaxnav.linearize.sigma` computes
+    G(jω) = C (jωI − A)⁻¹ B + D (:func:`jaxnav.aircraft.linearize.sigma` computes
     the σ_i; Skogestad & Postlethwaite, *Multivariable Feedback Control*,
     §3.3).
 
@@ -981,5 +1134,6 @@ def plot_sigma(freq_radps, singular_values, *, ax=None, fig=None, title: str = "
     ax.set_ylabel("singular values [dB]")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
+    _x_to_data(ax, w)
+    _legend(ax, loc="best", fontsize="small")
     return f

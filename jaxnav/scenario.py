@@ -7,7 +7,9 @@ simulation can start (thesis §5.2, Appendix B §3):
 section                contents                                               thesis
 =====================  =====================================================  ======================
 ``initial``            position, body velocity (U, V, W), Euler attitude,     App. B §3.1, §5.2.1
-                       body rates (P, Q, R)
+                       body rates (P, Q, R), engine power; ``start``:
+                       ``"given"`` (as written) or ``"trim"`` (wings-level
+                       trim at the airspeed; :class:`InitialState`)
 ``route``              waypoints: position, altitude, airspeed, flight mode   App. B §3.2, §4.2.1
                        (waypoint / terrain follow), tolerance (200 m)
 ``terrain``            terrain database                                       §5.1
@@ -90,9 +92,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import guidance, rotations
-from jaxnav import terrain as terrain_mod
-from jaxnav.integrate import ABM4, RK4, RK45, ABMVar
+from jaxnav import guidance
+from jaxnav.math import rotations
+from jaxnav.math import terrain as terrain_mod
+from jaxnav.math.integrate import ABM4, RK4, RK45, ABMVar
 from jaxnav.nav import baro as baro_mod
 from jaxnav.nav import imu as imu_mod
 
@@ -100,6 +103,7 @@ __all__ = [
     "ScenarioError",
     "Scenario",
     "InitialState",
+    "INITIAL_STARTS",
     "Waypoint",
     "TerrainConfig",
     "AircraftConfig",
@@ -152,12 +156,17 @@ NAV_OUTPUTS = (
 _TERRAIN_FILE_SUFFIXES = (".hgt", ".npz")
 _WHOLE_EARTH_DEG = (-90.0, 90.0, -180.0, 180.0)
 _TOML_INT_MAX = 2**63 - 1
+_MIN_MAJOR_STEP_S = 1e-4  # 10 kHz; a smaller T makes max_time_s / T steps beyond any run
+_MIN_FLAT_SPAN_DEG = 1e-6  # about 0.1 m: a finer flat grid's spacing would vanish in radians
 
 
 class ScenarioError(ValueError):
     """One or more invalid values in a scenario, reported together.
 
-    The message has one line per problem, ``<dotted.path>: <what is wrong>``.
+    The message has one line per problem, ``<dotted.path>: <what is wrong>``;
+    the path is ``<top>`` for the scenario table as a whole, ``<toml>`` for
+    text that is not valid TOML (duplicate keys and sections included) and
+    ``<file>``/``<input>`` for an unreadable file or input.
 
     Attributes:
         errors: tuple of ``(path, message)`` pairs, in the order found.
@@ -187,17 +196,44 @@ Vec3 = tuple[float, float, float]
 class InitialState:
     """Initial state of the aircraft (thesis App. B §3.1, §5.2.1).
 
+    ``start`` says where the closed loop's state at t = 0 comes from
+    (:func:`jaxnav.studies.setup.closed_loop_setup`):
+
+    * ``"given"`` (default): every field acts as written. Position, Euler
+      attitude (ψ, θ, φ), body velocity (U, V, W) — direction included —
+      and body rates (P, Q, R) are the state at t = 0 (an absent pitch, roll
+      or rate is 0); the true INS, the supervisor and the external INS
+      (before its drawn error) start from the same C_bl(ψ, θ, φ) and
+      v_NED = C_bl (U, V, W). The controls, the actuator positions and the
+      engine power come from a wings-level trim
+      (:func:`jaxnav.aircraft.trim.trim_level`) at the airspeed |v_B| and altitude;
+      ``power_percent`` replaces the trim's engine power state.
+    * ``"trim"``: a wings-level trim at |v_B|, altitude and yaw sets the
+      attitude (θ = α_trim, φ = 0), the velocity direction (α_trim, β = 0)
+      and the rates (0), as well as controls, actuators and power. Then
+      ``pitch_deg``, ``roll_deg``, ``body_rates_degps``, ``power_percent``
+      and a non-zero V or W would be overridden, so giving them is an
+      error (:class:`ScenarioError` naming the field).
+
     Attributes:
         lat_deg: geodetic latitude [deg], −90…90.
         lon_deg: longitude [deg], −180…180.
         alt_m: altitude above the ellipsoid [m], −400…20000.
-        vel_body_mps: (U, V, W) velocity in body axes [m/s]; its magnitude,
-            the airspeed in still air, must lie in 60…450 m/s.
+        vel_body_mps: (U, V, W) velocity relative to the earth in body axes
+            [m/s]; its magnitude, the airspeed in still air, must lie in
+            60…450 m/s. With ``start = "trim"`` only U (the airspeed) may be
+            non-zero.
         yaw_deg: Euler yaw ψ [deg], −180…360.
-        pitch_deg: Euler pitch θ [deg], −90…90.
-        roll_deg: Euler roll φ [deg], −180…180.
-        body_rates_degps: (P, Q, R) body rates relative to inertial space
-            [deg/s], each within ±360 (the thesis enters them in rad/s).
+        pitch_deg: Euler pitch θ [deg], −90…90, or ``None`` (not given: 0
+            with ``start = "given"``).
+        roll_deg: Euler roll φ [deg], −180…180, or ``None`` (not given: 0).
+        body_rates_degps: (P, Q, R) body rates relative to the local frame
+            [deg/s] (the aircraft equations take the earth as inertial,
+            thesis §2.3.1), each within ±360 (the thesis enters them in
+            rad/s), or ``None`` (not given: 0).
+        start: ``"given"`` or ``"trim"`` (above).
+        power_percent: engine power state POW at t = 0 [%], 0…100, or
+            ``None`` (the trim's); only with ``start = "given"``.
     """
 
     lat_deg: float
@@ -205,9 +241,11 @@ class InitialState:
     alt_m: float
     vel_body_mps: Vec3
     yaw_deg: float = 0.0
-    pitch_deg: float = 0.0
-    roll_deg: float = 0.0
-    body_rates_degps: Vec3 = (0.0, 0.0, 0.0)
+    pitch_deg: float | None = None
+    roll_deg: float | None = None
+    body_rates_degps: Vec3 | None = None
+    start: str = "given"
+    power_percent: float | None = None
 
 
 @dataclass(frozen=True)
@@ -241,13 +279,13 @@ class TerrainConfig:
     """Terrain database (thesis §5.1).
 
     Attributes:
-        name: ``"jacksboro"`` or ``"vancouver"`` (:func:`jaxnav.terrain.load_terrain`),
-            ``"flat"`` (:func:`jaxnav.terrain.flat_terrain`), or a path to an
-            SRTM ``.hgt`` tile (:func:`jaxnav.terrain.read_srtm_hgt`) or to a
+        name: ``"jacksboro"`` or ``"vancouver"`` (:func:`jaxnav.math.terrain.load_terrain`),
+            ``"flat"`` (:func:`jaxnav.math.terrain.flat_terrain`), or a path to an
+            SRTM ``.hgt`` tile (:func:`jaxnav.math.terrain.read_srtm_hgt`) or to a
             ``.npz`` file holding ``elevation_m`` (n, m), ``lat0_deg``,
             ``lon0_deg``, ``dlat_deg``, ``dlon_deg`` and optionally
             ``terrain_type`` (the arguments of
-            :func:`jaxnav.terrain.from_numpy`). A relative path is taken
+            :func:`jaxnav.math.terrain.from_numpy`). A relative path is taken
             relative to the scenario file's folder.
         flat_height_m: height of the flat terrain [m] (``name = "flat"``
             only; default 0).
@@ -275,7 +313,7 @@ class TerrainConfig:
         return p
 
     def grid(self) -> terrain_mod.TerrainGrid:
-        """Load the :class:`jaxnav.terrain.TerrainGrid` (cached per file and settings)."""
+        """Load the :class:`jaxnav.math.terrain.TerrainGrid` (cached per file and settings)."""
         if self.name == "flat":
             h = 0.0 if self.flat_height_m is None else self.flat_height_m
             b = _WHOLE_EARTH_DEG if self.flat_bounds_deg is None else self.flat_bounds_deg
@@ -318,65 +356,42 @@ class MeanStd1:
     std: float = 0.0
 
 
-@dataclass(frozen=True)
-class ImuConfig:
-    """IMU errors in datasheet units (thesis §3.5, §5.2.2; :class:`jaxnav.nav.imu.ImuErrorSpec`).
+def _sensor_config(name: str, head: str, fields, drawn_type, process_type, *, leading=()):
+    """A frozen dataclass with one field per :class:`~jaxnav.nav.imu.ErrorField` (its ``file_name``).
 
-    ``preset`` (one of :data:`jaxnav.nav.imu.PRESETS`) gives the starting
-    values; every field given here replaces the preset's (``None``: keep the
-    preset's, or zero without a preset). Drawn errors are :class:`MeanStd3`;
-    process parameters are one value per axis.
-
-    Attributes:
-        preset: name of a preset, or ``None`` (an error-free IMU).
-        accel_misalignment_mrad: accelerometer triad misalignment [mrad].
-        gyro_misalignment_mrad: gyro triad misalignment [mrad].
-        accel_scale_factor_ppm: accelerometer scale-factor error [ppm].
-        gyro_scale_factor_ppm: gyro scale-factor error [ppm].
-        accel_bias_ug: accelerometer bias [µg] (1 µg = 9.80665e-6 m/s²).
-        gyro_bias_dph: gyro bias [°/h].
-        accel_noise_ug_rthz: accelerometer white-noise density [µg/√Hz].
-        gyro_noise_deg_rth: gyro angle random walk [°/√h].
-        accel_gm_std_ug: accelerometer bias instability σ [µg].
-        accel_gm_time_s: its correlation time [s], > 0.
-        gyro_gm_std_dph: gyro bias instability σ [°/h].
-        gyro_gm_time_s: its correlation time [s], > 0.
-        accel_rw_ug_rth: accelerometer bias random walk [µg/√h].
-        gyro_rw_dph_rth: gyro rate random walk [°/h/√h].
+    Drawn fields get ``drawn_type`` (and its default), process parameters
+    ``process_type``; ``leading`` are (name, type, default, doc) fields put first.
+    The docstring lists every field with its file unit, SI conversion and range.
     """
-
-    preset: str | None = None
-    accel_misalignment_mrad: MeanStd3 | None = None
-    gyro_misalignment_mrad: MeanStd3 | None = None
-    accel_scale_factor_ppm: MeanStd3 | None = None
-    gyro_scale_factor_ppm: MeanStd3 | None = None
-    accel_bias_ug: MeanStd3 | None = None
-    gyro_bias_dph: MeanStd3 | None = None
-    accel_noise_ug_rthz: Vec3 | None = None
-    gyro_noise_deg_rth: Vec3 | None = None
-    accel_gm_std_ug: Vec3 | None = None
-    accel_gm_time_s: Vec3 | None = None
-    gyro_gm_std_dph: Vec3 | None = None
-    gyro_gm_time_s: Vec3 | None = None
-    accel_rw_ug_rth: Vec3 | None = None
-    gyro_rw_dph_rth: Vec3 | None = None
+    spec = [(n, t, d) for n, t, d, _ in leading]
+    spec += [(f.file_name, *(drawn_type if f.drawn else process_type)) for f in fields]
+    spec = [(n, t, dataclasses.field(default=d)) for n, t, d in spec]
+    doc = imu_mod.attributes_doc(head, [f"{n}: {d}" for n, _, _, d in leading] + [f.file_line() for f in fields])
+    return dataclasses.make_dataclass(name, spec, frozen=True, namespace={"__doc__": doc, "__module__": __name__})
 
 
-@dataclass(frozen=True)
-class BaroConfig:
-    """Barometric altimeter errors (:class:`jaxnav.nav.baro.BaroErrorSpec`).
+ImuConfig = _sensor_config(
+    "ImuConfig",
+    "IMU errors in datasheet units (thesis §3.5, §5.2.2; :class:`jaxnav.nav.imu.ImuErrorSpec`).\n\n"
+    "``preset`` (one of :data:`jaxnav.nav.imu.PRESETS`) gives the starting values; every field given "
+    "here replaces the preset's (``None``: keep the preset's, or the field's ``default_si`` without a "
+    "preset). Drawn errors are :class:`MeanStd3`; process parameters are one value per axis. Generated "
+    "from :data:`jaxnav.nav.imu.IMU_ERROR_FIELDS` (one record per field).",
+    imu_mod.IMU_ERROR_FIELDS,
+    drawn_type=(MeanStd3 | None, None),
+    process_type=(Vec3 | None, None),
+    leading=(("preset", str | None, None, "name of a preset, or ``None`` (an error-free IMU)."),),
+)
 
-    Attributes:
-        pressure_bias_Pa: static-pressure bias δp [Pa].
-        scale_factor_ppm: altitude scale-factor error s [ppm].
-        alt_bias_m: altitude bias b [m].
-        noise_std_m: white-noise standard deviation per sample [m], ≥ 0.
-    """
-
-    pressure_bias_Pa: MeanStd1 = MeanStd1()  # noqa: N815 (unit in the name)
-    scale_factor_ppm: MeanStd1 = MeanStd1()
-    alt_bias_m: MeanStd1 = MeanStd1()
-    noise_std_m: float = 0.0
+BaroConfig = _sensor_config(
+    "BaroConfig",
+    "Barometric altimeter errors in file units (:class:`jaxnav.nav.baro.BaroErrorSpec`).\n\n"
+    "Drawn errors are :class:`MeanStd1`, the noise a number. Generated from "
+    ":data:`jaxnav.nav.baro.BARO_ERROR_FIELDS` (one record per field).",
+    baro_mod.BARO_ERROR_FIELDS,
+    drawn_type=(MeanStd1, MeanStd1()),
+    process_type=(float, 0.0),
+)
 
 
 @dataclass(frozen=True)
@@ -486,7 +501,7 @@ class SimulationConfig:
             ``vmap`` (a batched adaptive loop runs until its slowest lane ends).
         rtol: relative tolerance of the adaptive solvers, 1e-12…1e-1.
         atol: absolute tolerance of the adaptive solvers, 0…1.
-        major_step_s: major step T [s], (0, 0.1] (thesis 0.01 s: the noise
+        major_step_s: major step T [s], 1e-4…0.1 (thesis 0.01 s: the noise
             and controller sample time).
         substeps: solver steps per major step of the fixed-step solvers, 1…1000.
         max_steps: step attempts per major step of the adaptive solvers, 1…10⁶.
@@ -514,13 +529,18 @@ class MonteCarloConfig:
     Attributes:
         draws: number of simulations, 1…10⁹.
         seed: master seed of the counter-based keys, 0…2⁶³−1.
-        chunk_size: draws run together in one batch, 1…10⁹.
-        decimation: statistics are kept every this many logged samples, ≥ 1.
+        chunk_size: draws per chunk of a study (one file, one checkpoint), 1…10⁹, a
+            multiple of the study's lanes; absent (None): the automatic size of
+            :func:`jaxnav.studies.montecarlo.default_chunk_size` (a checkpoint about every minute).
+        decimation: statistics are kept every this many logged samples, ≥ 1: a
+            study logging every ``decimate`` major steps keeps its statistics every
+            ``decimate · decimation`` major steps (:func:`jaxnav.studies.montecarlo.run_study`'s
+            ``stat_decimation``).
     """
 
     draws: int = 1
     seed: int = 0
-    chunk_size: int = 1024
+    chunk_size: int | None = None
     decimation: int = 1
 
 
@@ -663,53 +683,47 @@ class Scenario:
     def imu_spec(self) -> imu_mod.ImuErrorSpec:
         """The IMU errors as a :class:`jaxnav.nav.imu.ImuErrorSpec` in SI (float64 (3,) arrays).
 
-        Start from the preset (or zeros); each field given replaces it,
-        converted with the constants of :mod:`jaxnav.nav.imu`:
-        mrad × 1e-3 → rad; ppm × 1e-6; µg × 9.80665e-6 → m/s²;
-        °/h × π/(180·3600) → rad/s; µg/√Hz → m/s²/√Hz; °/√h × π/(180·60) →
-        rad/√s; µg/√h × 9.80665e-6/60 → m/s³/√Hz; °/h/√h × π/(180·3600·60) →
-        rad/s²/√Hz.
+        Start from the preset (or :meth:`jaxnav.nav.imu.ImuErrorSpec.zeros`);
+        each field given replaces it, value × ``to_si`` of its record in
+        :data:`jaxnav.nav.imu.IMU_ERROR_FIELDS` (mean and std alike): mrad ×
+        1e-3 → rad; ppm × 1e-6; µg × 9.80665e-6 → m/s²; °/h × π/(180·3600) →
+        rad/s; µg/√Hz → m/s²/√Hz; °/√h × π/(180·60) → rad/√s; µg/√h ×
+        9.80665e-6/60 → m/s³/√Hz; °/h/√h × π/(180·3600·60) → rad/s²/√Hz.
         """
         cfg = self.sensors.imu
-        if cfg.preset is None:
-            z3 = np.zeros(3)
-            ms0 = imu_mod.MeanStd(z3, z3)
-            base = imu_mod.ImuErrorSpec(ms0, ms0, ms0, ms0, ms0, ms0, z3, z3, z3, np.full(3, 3600.0), z3,
-                                        np.full(3, 3600.0), z3, z3)
-        else:
-            base = imu_mod.PRESETS[cfg.preset]
+        base = imu_mod.ImuErrorSpec.zeros() if cfg.preset is None else imu_mod.PRESETS[cfg.preset]
         repl = {}
-        for key, (target, scale) in _IMU_FIELDS.items():
-            value = getattr(cfg, key)
+        for fd in imu_mod.IMU_ERROR_FIELDS:
+            value = getattr(cfg, fd.file_name)
             if value is None:
                 continue
-            if isinstance(value, MeanStd3):
-                repl[target] = imu_mod.MeanStd(np.asarray(value.mean) * scale, np.asarray(value.std) * scale)
+            if fd.drawn:
+                repl[fd.name] = imu_mod.MeanStd(np.asarray(value.mean) * fd.to_si, np.asarray(value.std) * fd.to_si)
             else:
-                repl[target] = np.asarray(value) * scale
+                repl[fd.name] = np.asarray(value) * fd.to_si
         spec = base._replace(**repl)
         return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float64), spec)
 
     def baro_spec(self) -> baro_mod.BaroErrorSpec:
         """The barometer errors as a :class:`jaxnav.nav.baro.BaroErrorSpec` (float64 scalars).
 
-        δp [Pa], s = ppm × 1e-6 [–], b [m], σ_n [m].
+        Each field is value × ``to_si`` of its record in
+        :data:`jaxnav.nav.baro.BARO_ERROR_FIELDS`: δp [Pa], s = ppm × 1e-6 [–],
+        b [m], σ_n [m].
         """
         b = self.sensors.baro
         f = functools.partial(jnp.asarray, dtype=jnp.float64)
-
-        def ms(x: MeanStd1, scale=1.0):
-            return imu_mod.MeanStd(f(x.mean * scale), f(x.std * scale))
-
-        return baro_mod.BaroErrorSpec(
-            pressure_bias_Pa=ms(b.pressure_bias_Pa),
-            scale_factor=ms(b.scale_factor_ppm, imu_mod.PPM),
-            alt_bias_m=ms(b.alt_bias_m),
-            noise_std_m=f(b.noise_std_m),
-        )
+        kw = {}
+        for fd in baro_mod.BARO_ERROR_FIELDS:
+            value = getattr(b, fd.file_name)
+            if fd.drawn:
+                kw[fd.name] = imu_mod.MeanStd(f(value.mean * fd.to_si), f(value.std * fd.to_si))
+            else:
+                kw[fd.name] = f(value * fd.to_si)
+        return baro_mod.BaroErrorSpec(**kw)
 
     def solver(self):
-        """The integrator object of ``simulation.solver`` (:mod:`jaxnav.integrate`).
+        """The integrator object of ``simulation.solver`` (:mod:`jaxnav.math.integrate`).
 
         ``"rk4"`` → ``RK4(substeps)``, ``"abm4"`` → ``ABM4(substeps)``,
         ``"rk45"`` → ``RK45(rtol, atol, max_steps)``, ``"abmvar"`` →
@@ -733,14 +747,21 @@ class Scenario:
         return default_params(self.aircraft.xcg)
 
     def terrain_grid(self) -> terrain_mod.TerrainGrid:
-        """The :class:`jaxnav.terrain.TerrainGrid` of ``terrain`` (see :meth:`TerrainConfig.grid`)."""
+        """The :class:`jaxnav.math.terrain.TerrainGrid` of ``terrain`` (see :meth:`TerrainConfig.grid`)."""
         return self.terrain.grid()
 
     def initial_state_si(self) -> InitialStateSI:
-        """The initial state in SI and radians, with C_bl (thesis (2.8)) and v_NED = C_bl v_B."""
+        """The initial state in SI and radians, with C_bl (thesis (2.8)) and v_NED = C_bl v_B.
+
+        The values as written (an absent pitch, roll or rate is 0): the
+        closed loop's state at t = 0 with ``initial.start = "given"``. With
+        ``"trim"`` the loop replaces attitude, velocity direction and rates
+        by the trim's (:func:`jaxnav.studies.setup.closed_loop_setup`).
+        """
         i = self.initial
         f = functools.partial(jnp.asarray, dtype=jnp.float64)
-        yaw, pitch, roll = (f(math.radians(a)) for a in (i.yaw_deg, i.pitch_deg, i.roll_deg))
+        given = (i.yaw_deg, 0.0 if i.pitch_deg is None else i.pitch_deg, 0.0 if i.roll_deg is None else i.roll_deg)
+        yaw, pitch, roll = (f(math.radians(a)) for a in given)
         C_bl = rotations.euler_to_dcm(yaw, pitch, roll)
         v_b = f(i.vel_body_mps)
         return InitialStateSI(
@@ -751,7 +772,7 @@ class Scenario:
             yaw_rad=yaw,
             pitch_rad=pitch,
             roll_rad=roll,
-            omega_b_radps=f(np.radians(i.body_rates_degps)),
+            omega_b_radps=f(np.radians((0.0, 0.0, 0.0) if i.body_rates_degps is None else i.body_rates_degps)),
             C_bl=C_bl,
             vel_ned_mps=C_bl @ v_b,
         )
@@ -774,12 +795,12 @@ class Scenario:
         return InsInitialErrorSpec(ms(e.position_m), ms(e.velocity_mps), ms(e.attitude_deg, math.pi / 180.0))
 
     def ins_draw_spec(self):
-        """A :class:`jaxnav.nav.ins_montecarlo.InsDrawSpec` (IMU spec and initial-error stds in SI).
+        """A :class:`jaxnav.nav.ins_draw.InsDrawSpec` (IMU spec and initial-error stds in SI).
 
         Raises:
             ValueError: if an initial-error mean is non-zero (the draw spec is zero-mean).
         """
-        from jaxnav.nav.ins_montecarlo import InsDrawSpec
+        from jaxnav.nav.ins_draw import InsDrawSpec
 
         e = self.initial_ins_errors
         for name in ("position_m", "velocity_mps", "attitude_deg"):
@@ -790,27 +811,6 @@ class Scenario:
                 )
         spec = self.ins_error_spec()
         return InsDrawSpec(self.imu_spec(), spec.pos_ned_m.std, spec.vel_ned_mps.std, spec.psi_rad.std)
-
-
-# conversion of the ImuConfig fields: field → (ImuErrorSpec field, SI per user unit)
-_IMU_FIELDS: dict[str, tuple[str, float]] = {
-    "accel_misalignment_mrad": ("accel_misalignment_rad", 1e-3),
-    "gyro_misalignment_mrad": ("gyro_misalignment_rad", 1e-3),
-    "accel_scale_factor_ppm": ("accel_scale_factor", imu_mod.PPM),
-    "gyro_scale_factor_ppm": ("gyro_scale_factor", imu_mod.PPM),
-    "accel_bias_ug": ("accel_bias_mps2", imu_mod.UG_TO_MPS2),
-    "gyro_bias_dph": ("gyro_bias_radps", imu_mod.DEG_PER_HOUR_TO_RADPS),
-    "accel_noise_ug_rthz": ("accel_noise_density_mps2_rthz", imu_mod.UG_TO_MPS2),
-    "gyro_noise_deg_rth": ("gyro_noise_density_radps_rthz", imu_mod.DEG_PER_RTHOUR_TO_RAD_PER_RTS),
-    "accel_gm_std_ug": ("accel_gm_std_mps2", imu_mod.UG_TO_MPS2),
-    "accel_gm_time_s": ("accel_gm_time_s", 1.0),
-    "gyro_gm_std_dph": ("gyro_gm_std_radps", imu_mod.DEG_PER_HOUR_TO_RADPS),
-    "gyro_gm_time_s": ("gyro_gm_time_s", 1.0),
-    # 1 µg/√h = 9.80665e-6 m/s² / 60 √s = 1.634e-7 m/s³/√Hz
-    "accel_rw_ug_rth": ("accel_rw_density_mps3_rthz", imu_mod.UG_TO_MPS2 / 60.0),
-    # 1 °/h/√h = 4.848e-6 rad/s / 60 √s = 8.08e-8 rad/s²/√Hz
-    "gyro_rw_dph_rth": ("gyro_rw_density_radps2_rthz", imu_mod.DEG_PER_HOUR_TO_RADPS / 60.0),
-}
 
 
 # =====================================================================================
@@ -855,7 +855,7 @@ class _Reader:
         self.base_dir = base_dir
 
     def err(self, path: str, msg: str) -> None:
-        self.errors.append((path, msg))
+        self.errors.append((path or "<top>", msg))  # "<top>": the scenario table itself
 
     def bad(self, path: str, value, allowed: str) -> None:
         self.err(path, f"got {_show(value)}; allowed: {allowed}")
@@ -1113,13 +1113,29 @@ _ALT = _number(-400.0, 20000.0, "m")
 _AIRSPEED_RANGE = (60.0, 450.0)
 
 
+#: How the closed loop's initial state is formed (:class:`InitialState`).
+INITIAL_STARTS = ("given", "trim")
+
+
 def _check_initial(s: InitialState):
     speed = math.sqrt(sum(x * x for x in s.vel_body_mps))
     lo, hi = _AIRSPEED_RANGE
+    problems = []
     if not lo <= speed <= hi:
-        return [("vel_body_mps", f"got {list(s.vel_body_mps)} (magnitude {speed:.6g} m/s); "
-                                 f"allowed: a velocity of magnitude in [{_fmt(lo)}, {_fmt(hi)}] m/s")]
-    return []
+        problems.append(("vel_body_mps", f"got {list(s.vel_body_mps)} (magnitude {speed:.6g} m/s); "
+                                         f"allowed: a velocity of magnitude in [{_fmt(lo)}, {_fmt(hi)}] m/s"))
+    if s.start == "trim":
+        why = ("allowed: not given with initial.start = 'trim' (the wings-level trim sets the attitude, "
+               "velocity direction, body rates and engine power); set initial.start = 'given' to start from it")
+        for name in ("pitch_deg", "roll_deg", "body_rates_degps", "power_percent"):
+            v = getattr(s, name)
+            if v is not None:
+                problems.append((name, f"got {list(v) if isinstance(v, tuple) else _show(v)}; {why}"))
+        if s.vel_body_mps[1] != 0.0 or s.vel_body_mps[2] != 0.0:
+            problems.append(("vel_body_mps", f"got {list(s.vel_body_mps)}; allowed with initial.start = 'trim': "
+                                             "(U, 0, 0), U the airspeed (the trim sets the angle of attack and "
+                                             "sideslip); set initial.start = 'given' to start from this direction"))
+    return problems
 
 
 _INITIAL = _table(InitialState, {
@@ -1128,9 +1144,11 @@ _INITIAL = _table(InitialState, {
     "alt_m": _ALT,
     "vel_body_mps": _vec3(-450.0, 450.0, "m/s"),
     "yaw_deg": _number(-180.0, 360.0, "deg"),
-    "pitch_deg": _number(-90.0, 90.0, "deg"),
-    "roll_deg": _number(-180.0, 180.0, "deg"),
-    "body_rates_degps": _vec3(-360.0, 360.0, "deg/s"),
+    "pitch_deg": _optional(_number(-90.0, 90.0, "deg")),
+    "roll_deg": _optional(_number(-180.0, 180.0, "deg")),
+    "body_rates_degps": _optional(_vec3(-360.0, 360.0, "deg/s")),
+    "start": _choice(INITIAL_STARTS),
+    "power_percent": _optional(_number(0.0, 100.0, "%")),
 }, check=_check_initial)
 
 _WAYPOINT = _table(Waypoint, {
@@ -1158,7 +1176,8 @@ def _terrain_name(r: _Reader, v, path: str):
     return v
 
 
-@_described("(south, north, west, east) in degrees, −90 ≤ south < north ≤ 90, −180 ≤ west < east ≤ 180")
+@_described("(south, north, west, east) in degrees, −90 ≤ south < north ≤ 90, −180 ≤ west < east ≤ 180, "
+           f"each span at least {_MIN_FLAT_SPAN_DEG:g}°")
 def _bounds(r: _Reader, v, path: str):
     desc = _bounds.desc
     if not isinstance(v, (list, tuple)) or len(v) != 4:
@@ -1166,6 +1185,9 @@ def _bounds(r: _Reader, v, path: str):
         return _BAD
     x = tuple(_to_float(b) for b in v)
     if None in x or not (-90.0 <= x[0] < x[1] <= 90.0 and -180.0 <= x[2] < x[3] <= 180.0):
+        r.bad(path, v, desc)
+        return _BAD
+    if x[1] - x[0] < _MIN_FLAT_SPAN_DEG or x[3] - x[2] < _MIN_FLAT_SPAN_DEG:
         r.bad(path, v, desc)
         return _BAD
     return x
@@ -1198,29 +1220,16 @@ def _mean_std1(limit: float, unit: str) -> Parser:
     return _table(MeanStd1, {"mean": _number(-limit, limit, unit), "std": _number(0.0, limit, unit)})
 
 
+# the [sensors.imu] and [sensors.baro] tables: one parser per ErrorField record (range, unit)
 _IMU = _table(ImuConfig, {
     "preset": _optional(_choice(tuple(imu_mod.PRESETS))),
-    "accel_misalignment_mrad": _mean_std3(100.0, "mrad"),
-    "gyro_misalignment_mrad": _mean_std3(100.0, "mrad"),
-    "accel_scale_factor_ppm": _mean_std3(1e5, "ppm"),
-    "gyro_scale_factor_ppm": _mean_std3(1e5, "ppm"),
-    "accel_bias_ug": _mean_std3(1e6, "µg"),
-    "gyro_bias_dph": _mean_std3(1e5, "deg/h"),
-    "accel_noise_ug_rthz": _optional(_vec3(0.0, 1e5, "µg/√Hz")),
-    "gyro_noise_deg_rth": _optional(_vec3(0.0, 100.0, "deg/√h")),
-    "accel_gm_std_ug": _optional(_vec3(0.0, 1e6, "µg")),
-    "accel_gm_time_s": _optional(_vec3(0.0, 1e7, "s", lo_open=True)),
-    "gyro_gm_std_dph": _optional(_vec3(0.0, 1e5, "deg/h")),
-    "gyro_gm_time_s": _optional(_vec3(0.0, 1e7, "s", lo_open=True)),
-    "accel_rw_ug_rth": _optional(_vec3(0.0, 1e5, "µg/√h")),
-    "gyro_rw_dph_rth": _optional(_vec3(0.0, 1e5, "deg/h/√h")),
+    **{f.file_name: _mean_std3(f.hi, f.file_unit) if f.drawn
+       else _optional(_vec3(f.lo, f.hi, f.file_unit, lo_open=f.lo_open)) for f in imu_mod.IMU_ERROR_FIELDS},
 })
 
 _BARO = _table(BaroConfig, {
-    "pressure_bias_Pa": _mean_std1(5000.0, "Pa"),
-    "scale_factor_ppm": _mean_std1(2e5, "ppm"),
-    "alt_bias_m": _mean_std1(1000.0, "m"),
-    "noise_std_m": _number(0.0, 1000.0, "m"),
+    f.file_name: _mean_std1(f.hi, f.file_unit) if f.drawn else _number(f.lo, f.hi, f.file_unit, lo_open=f.lo_open)
+    for f in baro_mod.BARO_ERROR_FIELDS
 })
 
 _SENSORS = _table(SensorConfig, {"imu": _IMU, "baro": _BARO})
@@ -1294,7 +1303,7 @@ _SIMULATION = _table(SimulationConfig, {
     "solver": _choice(SOLVERS),
     "rtol": _number(1e-12, 1e-1),
     "atol": _number(0.0, 1.0),
-    "major_step_s": _number(0.0, 0.1, "s", lo_open=True),
+    "major_step_s": _number(_MIN_MAJOR_STEP_S, 0.1, "s"),
     "substeps": _integer(1, 1000),
     "max_steps": _integer(1, 10**6),
     "max_time_s": _max_time,
@@ -1305,11 +1314,24 @@ _SIMULATION = _table(SimulationConfig, {
 _MONTECARLO = _table(MonteCarloConfig, {
     "draws": _integer(1, 10**9),
     "seed": _integer(0, _TOML_INT_MAX),
-    "chunk_size": _integer(1, 10**9),
+    "chunk_size": _optional(_integer(1, 10**9)),
     "decimation": _integer(1, 10**9),
 })
 
 _GPS = _optional(_table(GpsConfig, {"mode": _choice(GPS_MODES), "rate_hz": _number(0.0, 100.0, "Hz", lo_open=True)}))
+
+
+def _check_scenario(s: Scenario):
+    """Cross-section checks: the GPS rate must divide the major-step rate (one fix every m steps)."""
+    if s.gps is None:
+        return []
+    T, rate = s.simulation.major_step_s, s.gps.rate_hz
+    steps = 1.0 / (rate * T) if rate * T > 0.0 else math.inf  # rate · T can underflow to 0
+    m = round(steps) if math.isfinite(steps) else 0
+    if m < 1 or abs(m * T * rate - 1.0) > 1e-9:
+        return [("gps.rate_hz", f"got {rate!r} Hz with simulation.major_step_s = {T!r} s; allowed: a rate that "
+                                f"divides the major-step rate {1.0 / T:g} Hz (a fix every whole number of steps)")]
+    return []
 
 
 def _finish_scenario(r: _Reader, s: Scenario):
@@ -1355,7 +1377,7 @@ _SCENARIO = _table(Scenario, {
     "simulation": _SIMULATION,
     "montecarlo": _MONTECARLO,
     "gps": _GPS,
-}, finish=_finish_scenario)
+}, check=_check_scenario, finish=_finish_scenario)
 
 
 # =====================================================================================
@@ -1383,7 +1405,7 @@ def scenario_from_dict(d, *, base_dir: str | os.PathLike | None = None) -> Scena
     r = _Reader(None if base_dir is None else os.fspath(base_dir))
     s = _SCENARIO(r, d, "")
     if r.errors or s is _BAD:
-        raise ScenarioError(r.errors or [("", "invalid scenario")])
+        raise ScenarioError(r.errors or [("<top>", "invalid scenario")])
     return s
 
 

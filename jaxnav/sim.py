@@ -43,12 +43,17 @@ One major step of length T (:func:`sim_step`):
    (its state no longer changes), so fixed-length scans and ``vmap`` over
    many draws stay valid.
 
-Randomness is counter-based (as :mod:`jaxnav.nav.ins_montecarlo`): draw i
-uses k_i = fold_in(master, i), its IMU error constants
-fold_in(k_i, KEY_IMU_ERRORS), its IMU noise key fold_in(k_i, KEY_IMU_NOISE)
-(noise sample k is that of major step k) and its initial INS error
-fold_in(k_i, KEY_INITIAL_NAV). So draw i's result does not depend on the
-batch it runs in.
+Randomness is counter-based (``docs/architecture.md``, "Random streams"):
+draw i's keys are :func:`jaxnav.streams.fan_out` of (master, i) — the IMU
+error constants, the IMU noise (sample k is that of major step k), the
+initial INS error and the barometer, each on its named stream. So draw i's
+result does not depend on the batch it runs in.
+
+The initial condition is the scenario's
+(:func:`jaxnav.studies.setup.closed_loop_setup`, :func:`jaxnav.studies.setup.initial_condition`): with ``initial.start = "given"`` its position,
+attitude, body velocity and body rates, with ``"trim"`` a wings-level trim
+at its airspeed; the true INS, the supervisor and the external INS start
+consistent with it. The log's row 0 is that state at t = 0.
 
 Everything here is written for one trajectory; :func:`simulate` is pure and
 can be ``vmap``-ed over draw indices; :func:`run` is the jitted convenience
@@ -64,18 +69,17 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxnav import control, earth, guidance, rotations, terrain
+from jaxnav import control, guidance, streams
+from jaxnav.math import earth, rotations, terrain
 from jaxnav.aircraft import F16Config, F16Controls, F16Params, F16State, f16_derivative, f16_outputs
-from jaxnav.integrate import RK4
+from jaxnav.math.integrate import RK4
 from jaxnav.nav import baro, error_model, imu
-from jaxnav.nav.ins_montecarlo import KEY_IMU_ERRORS, KEY_IMU_NOISE, KEY_INITIAL_NAV
 from jaxnav.nav.sensors import ideal_imu_from_body_motion
 from jaxnav.nav.strapdown import (
     BaroGains,
     BaroLoopState,
     NavErrors,
     NavState,
-    baro_gains,
     nav_errors,
     renormalize,
     strapdown_derivative,
@@ -105,8 +109,8 @@ __all__ = [
     "SimLog",
     "RunResult",
     "LOG_UNITS",
-    "setup_from_scenario",
     "ideal_held_sample",
+    "strongly_typed",
     "draw_inputs",
     "init_sim_state",
     "sim_step",
@@ -116,9 +120,6 @@ __all__ = [
 
 _F = jnp.float64
 
-#: fold_in ids of the barometer streams of a draw (after the IMU's 0, 1 and the initial error's 2).
-KEY_BARO_ERRORS = 3
-KEY_BARO_NOISE = 4
 #: Time constant of the default baro-inertial loop [s] (all three error poles at −1/τ).
 BARO_TIME_CONSTANT_S = 30.0
 
@@ -189,7 +190,7 @@ class SimConfig:
     """Static configuration: it shapes the computation graph (hashable; jit's static argument).
 
     Attributes:
-        solver: a :mod:`jaxnav.integrate` solver object (default ``RK4()``).
+        solver: a :mod:`jaxnav.math.integrate` solver object (default ``RK4()``).
         dt_s: major step T [s] (thesis 0.01 s: noise and controller sample time).
         true_ins: must be True — the true INS supplies the aircraft's position,
             attitude and gravity (the aircraft state holds neither).
@@ -221,7 +222,7 @@ class SimConfig:
         for name in ("solver",):
             s = getattr(self, name)
             if not all(hasattr(s, m) for m in ("init", "step", "reset")):
-                raise ValueError(f"SimConfig.solver must be a jaxnav.integrate solver (init/step/reset), got {s!r}")
+                raise ValueError(f"SimConfig.solver must be a jaxnav.math.integrate solver (init/step/reset), got {s!r}")
         if not (isinstance(self.dt_s, (int, float)) and 0.0 < float(self.dt_s) <= 0.1):
             raise ValueError(f"SimConfig.dt_s must be a number in (0, 0.1] s, got {self.dt_s!r}")
         for name in ("true_ins", "supervisor", "external_ins", "ground_detection", "fly_on_estimated_nav", "baro_aiding"):
@@ -245,7 +246,7 @@ class SimParams(NamedTuple):
         autopilot: :class:`jaxnav.control.AutopilotParams` (its ``dt_s`` should equal T).
         guidance: :class:`jaxnav.guidance.GuidanceParams`.
         route: :class:`jaxnav.guidance.Route`.
-        terrain: :class:`jaxnav.terrain.TerrainGrid`.
+        terrain: :class:`jaxnav.math.terrain.TerrainGrid`.
         thresholds: :class:`jaxnav.nav.supervisor.SupervisorThresholds`.
         envelope: :class:`EnvelopeLimits`.
         open_loop: () bool; True holds the initial (trim) controls for the
@@ -353,7 +354,7 @@ class SimState(NamedTuple):
 
 
 class SimLog(NamedTuple):
-    """Logged variables (thesis §5.2.4), one row per logged time; units in :data:`LOG_UNITS`."""
+    """Logged variables (thesis §5.2.4), one row per logged time, row 0 at t = 0; units in :data:`LOG_UNITS`."""
 
     time_s: jax.Array
     lat_rad: jax.Array
@@ -420,7 +421,8 @@ class RunResult(NamedTuple):
     """Result of :func:`simulate` / :func:`run`.
 
     Attributes:
-        log: :class:`SimLog` (leading axis: logged times).
+        log: :class:`SimLog` (leading axis: logged times; row 0 is the
+            initial state at t = 0, see :func:`simulate`).
         health: final :class:`Health`.
         final: final :class:`SimState`.
     """
@@ -436,7 +438,7 @@ class RunResult(NamedTuple):
 
 
 def _gravity_b(nav: NavState) -> jax.Array:
-    """Plumb-bob gravity in body axes: g_b = C_lb g_pb(l, h) (thesis (2.6), :func:`jaxnav.earth.gravity_ned_mps2`)."""
+    """Plumb-bob gravity in body axes: g_b = C_lb g_pb(l, h) (thesis (2.6), :func:`jaxnav.math.earth.gravity_ned_mps2`)."""
     return nav.C_bl.T @ earth.gravity_ned_mps2(nav.lat_rad, nav.alt_m)
 
 
@@ -487,7 +489,7 @@ def ideal_held_sample(nav0: NavState, nav1: NavState, T) -> tuple[jax.Array, jax
     """The constant ideal IMU sample over [t_k, t_k + T] that reproduces the true INS' motion over the step.
 
     The mechanisation (thesis (2.6), (2.15)) with held (f̄_b, ω̄_ib) gives,
-    for a constant ω_il = ω_ie + ω_el (:func:`jaxnav.rotations.dcm_derivative`),
+    for a constant ω_il = ω_ie + ω_el (:func:`jaxnav.math.rotations.dcm_derivative`),
 
         C(t_k + τ) = expm(−[ω_il×] τ) C_k expm([ω̄_ib×] τ)
         v(t_k + T) = v_k + ∫ C(τ) dτ f̄_b + ∫ (g − (2ω_ie + ω_el) × v) dτ
@@ -544,7 +546,7 @@ def ideal_held_sample(nav0: NavState, nav1: NavState, T) -> tuple[jax.Array, jax
 # ---------------------------------------------------------------------------
 
 
-def _strong(tree):
+def strongly_typed(tree):
     """Leaves as strongly typed arrays (float64, bool, int32), so new values never retrace."""
 
     def conv(x):
@@ -562,11 +564,13 @@ def _strong(tree):
 def draw_inputs(init: SimInit, key, draw_index=0) -> tuple[StepInputs, NavState]:
     """Per-draw constants and the initial external-INS state of draw ``draw_index``.
 
-        k_i = fold_in(key, i);  errors = draw_imu_errors(fold_in(k_i, KEY_IMU_ERRORS), spec)
-        noise_key = fold_in(k_i, KEY_IMU_NOISE)
-        baro errors = draw_baro_errors(fold_in(k_i, KEY_BARO_ERRORS), baro_spec),
-        baro_key = fold_in(k_i, KEY_BARO_NOISE)   (when ``init.baro_spec`` is given)
-        δx0 = mean + std ⊙ z,  z ~ N(0, I₉) from fold_in(k_i, KEY_INITIAL_NAV)
+    The draw's keys are :func:`jaxnav.streams.fan_out` (``docs/architecture.md``, "Random streams"):
+
+        keys = fan_out(key, i)        (keys.f = fold_in(fold_in(key, i), streams.DRAW_F))
+        errors = draw_imu_errors(keys.imu_errors, spec),  noise_key = keys.imu_noise
+        baro errors = draw_baro_errors(keys.baro_errors, baro_spec),
+        baro_key = keys.baro_noise    (when ``init.baro_spec`` is given)
+        δx0 = mean + std ⊙ z,  z ~ N(0, I₉) from keys.initial_nav
         ext_nav0 = orth(perturb_nav(nav0, δx0))   (:func:`jaxnav.nav.error_model.perturb_nav`)
 
     Args:
@@ -577,18 +581,17 @@ def draw_inputs(init: SimInit, key, draw_index=0) -> tuple[StepInputs, NavState]
     Returns:
         (:class:`StepInputs`, external INS :class:`NavState` at t = 0).
     """
-    k_i = jax.random.fold_in(key, draw_index)
-    errors = imu.draw_imu_errors(jax.random.fold_in(k_i, KEY_IMU_ERRORS), init.imu_spec)
-    noise_key = jax.random.fold_in(k_i, KEY_IMU_NOISE)
-    z = jax.random.normal(jax.random.fold_in(k_i, KEY_INITIAL_NAV), (9,), dtype=_F)
+    keys = streams.fan_out(key, draw_index)
+    errors = imu.draw_imu_errors(keys.imu_errors, init.imu_spec)
+    z = jax.random.normal(keys.initial_nav, (9,), dtype=_F)
     dx = _f(init.ins_error_mean) + _f(init.ins_error_std) * z
     ext0 = renormalize(error_model.perturb_nav(init.nav, dx))
     if init.baro_spec is None:
         baro_errors, baro_key = None, None
     else:
-        baro_errors = baro.draw_baro_errors(jax.random.fold_in(k_i, KEY_BARO_ERRORS), init.baro_spec)
-        baro_key = jax.random.fold_in(k_i, KEY_BARO_NOISE)
-    return StepInputs(errors, noise_key, baro_errors, baro_key), ext0
+        baro_errors = baro.draw_baro_errors(keys.baro_errors, init.baro_spec)
+        baro_key = keys.baro_noise
+    return StepInputs(errors, keys.imu_noise, baro_errors, baro_key), ext0
 
 
 def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params: SimParams, config: SimConfig) -> SimState:
@@ -891,10 +894,13 @@ def _log_row(state: SimState, params: SimParams, config: SimConfig, time_s) -> S
 def simulate(config: SimConfig, params: SimParams, init: SimInit, key, draw_index=0, *, n_log: int, decimate: int = 1) -> RunResult:
     """Fly draw ``draw_index`` for n_log · decimate major steps (pure; ``vmap`` over ``draw_index``).
 
-    Nested ``lax.scan``: the outer scan over the n_log logged times, the inner
-    over ``decimate`` :func:`sim_step` calls (the step body is
+    Nested ``lax.scan``: the outer scan over the n_log logged intervals, the
+    inner over ``decimate`` :func:`sim_step` calls (the step body is
     ``jax.checkpoint``-ed, so reverse-mode memory does not grow with the
-    flight). Row j of the log is the state at t = (j + 1) · decimate · T.
+    flight). The log has n_log + 1 rows: row j is the state at
+    t = j · decimate · T, so row 0 is the initial state at t = 0 (before any
+    step: the initial controls, the external INS with its drawn initial
+    error) and row n_log the final one.
 
     Args:
         config: static :class:`SimConfig`.
@@ -902,8 +908,8 @@ def simulate(config: SimConfig, params: SimParams, init: SimInit, key, draw_inde
         init: :class:`SimInit`.
         key: master PRNG key.
         draw_index: () int, the draw's global index i (key fold_in(key, i)).
-        n_log: static number of logged rows (≥ 1).
-        decimate: static major steps per logged row (≥ 1).
+        n_log: static number of logged intervals (≥ 1); the log has n_log + 1 rows.
+        decimate: static major steps per logged interval (≥ 1).
 
     Returns:
         :class:`RunResult`.
@@ -921,9 +927,11 @@ def simulate(config: SimConfig, params: SimParams, init: SimInit, key, draw_inde
         row = _log_row(s, params, config, s.k.astype(_F) * _f(config.dt_s))
         return s, row
 
+    row0 = _log_row(s0, params, config, _f(0.0))
     final, log = jax.lax.scan(outer, s0, None, length=n_log)
+    log = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], axis=0), row0, log)
     # frozen trajectories keep their k: log the global clock instead
-    t_log = (jnp.arange(1, n_log + 1, dtype=_F) * float(decimate)) * _f(config.dt_s)
+    t_log = (jnp.arange(n_log + 1, dtype=_F) * float(decimate)) * _f(config.dt_s)
     log = log._replace(time_s=t_log)
     return RunResult(log, final.health, final)
 
@@ -932,78 +940,20 @@ simulate_jit = jax.jit(simulate, static_argnames=("config", "n_log", "decimate")
 """``jax.jit`` of :func:`simulate` (module level: compiled once per config, n_log, decimate and pytree structure)."""
 
 
-def setup_from_scenario(scenario, **config_overrides) -> SimSetup:
-    """Config, params and initial condition of a :class:`jaxnav.scenario.Scenario`.
-
-    The initial aircraft state is a wings-level trim (:func:`jaxnav.trim.trim_level`)
-    at the scenario's initial airspeed |v_B|, altitude and heading, with
-    gravity |g_pb(l0, h0)| of the start point; it is placed at the
-    scenario's initial latitude and longitude with C_bl of the trim's Euler
-    angles and v_L = C_bl v_B. The autopilot's integrators start at zero
-    and its sample time is T.
-
-    Args:
-        scenario: a :class:`jaxnav.scenario.Scenario`.
-        config_overrides: :class:`SimConfig` fields to replace (e.g. ``solver``).
-
-    Returns:
-        :class:`SimSetup`.
-    """
-    from jaxnav.trim import trim_level
-
-    sc = scenario
-    si = sc.initial_state_si()
-    sub = sc.simulation.subsystems
-    cfg = dict(
-        solver=sc.solver(),
-        dt_s=float(sc.simulation.major_step_s),
-        true_ins=bool(sub.true_ins),
-        supervisor=bool(sub.supervisor),
-        external_ins=bool(sub.external_ins),
-        ground_detection=bool(sub.ground_detection),
-        fly_on_estimated_nav=bool(sub.fly_on_estimated_nav),
-        baro_aiding=bool(getattr(sub, "baro_aiding", False)),
-    )
-    cfg.update(config_overrides)
-    config = SimConfig(**cfg)
-    ac_params = sc.aircraft_params()
-    g0 = float(jnp.linalg.norm(earth.gravity_ned_mps2(si.lat_rad, si.alt_m)))
-    vt = float(jnp.linalg.norm(si.vel_body_mps))
-    tr = trim_level(vt, float(si.alt_m), ac_params, yaw_rad=float(si.yaw_rad), g_mps2=g0)
-    e = tr.state.euler_rad
-    C_bl = rotations.euler_to_dcm(e[0], e[1], e[2])
-    nav0 = NavState(si.lat_rad, si.lon_rad, si.alt_m, C_bl @ tr.state.f16.vel_b_mps, C_bl)
-    ap = control.default_autopilot_params(ac_params)._replace(dt_s=_f(config.dt_s))
-    ins = sc.ins_error_spec()
-    mean = jnp.concatenate([ins.pos_ned_m.mean, ins.vel_ned_mps.mean, ins.psi_rad.mean])
-    std = jnp.concatenate([ins.pos_ned_m.std, ins.vel_ned_mps.std, ins.psi_rad.std])
-    params = SimParams(
-        aircraft=ac_params,
-        autopilot=ap,
-        guidance=sc.guidance_params(),
-        route=sc.route_pytree(),
-        terrain=sc.terrain_grid(),
-        thresholds=SupervisorThresholds(),
-        envelope=default_envelope(),
-        open_loop=jnp.zeros((), bool),
-        baro_gains=baro_gains(BARO_TIME_CONSTANT_S, si.lat_rad, si.alt_m),
-    )
-    init = SimInit(tr.state.f16, nav0, tr.controls, sc.imu_spec(), mean, std, sc.baro_spec())
-    return SimSetup(config, _strong(params), _strong(init))
-
-
-def run(scenario_or_parts, *, max_time_s: float, decimate: int = 1, key=None, draw_index=0) -> RunResult:
+def run(setup: SimSetup, *, max_time_s: float, decimate: int = 1, key=None, draw_index=0) -> RunResult:
     """Run one closed-loop flight (jitted :func:`simulate`).
 
-    n_log = ⌊max_time_s / (decimate · T)⌋ logged rows; the run covers
-    n_log · decimate major steps.
+    n_log = ⌊max_time_s / (decimate · T)⌋ logged intervals; the run covers
+    n_log · decimate major steps and its log has n_log + 1 rows, at
+    ``time_s`` = 0, decimate · T, …, n_log · decimate · T (row 0: the
+    initial state). A scenario is flown by :func:`jaxnav.studies.setup.run_scenario`,
+    which builds the :class:`SimSetup` (:func:`jaxnav.studies.setup.closed_loop_setup`).
 
     Args:
-        scenario_or_parts: a :class:`jaxnav.scenario.Scenario` (converted by
-            :func:`setup_from_scenario`) or a :class:`SimSetup`.
-        max_time_s: simulated time [s] (> 0; at least one logged row).
-        decimate: major steps per logged row (≥ 1).
-        key: master PRNG key (default ``jax.random.key(scenario seed or 0)``).
+        setup: a :class:`SimSetup`.
+        max_time_s: simulated time [s] (> 0; at least one logged interval).
+        decimate: major steps per logged interval (≥ 1).
+        key: master PRNG key (default ``jax.random.key(0)``).
         draw_index: the draw's global index.
 
     Returns:
@@ -1012,14 +962,15 @@ def run(scenario_or_parts, *, max_time_s: float, decimate: int = 1, key=None, dr
     Raises:
         ValueError: for a bad ``decimate``, ``max_time_s`` or argument type.
     """
-    if isinstance(scenario_or_parts, SimSetup):
-        setup = scenario_or_parts
-        seed = 0
-    elif hasattr(scenario_or_parts, "initial_state_si"):
-        setup = setup_from_scenario(scenario_or_parts)
-        seed = int(scenario_or_parts.montecarlo.seed)
-    else:
-        raise ValueError(f"run: scenario_or_parts must be a Scenario or a SimSetup, got {type(scenario_or_parts).__name__}")
+    if not isinstance(setup, SimSetup):
+        hint = ""
+        if hasattr(setup, "initial_state_si"):
+            hint = "; a scenario is flown by jaxnav.studies.setup.run_scenario(scenario, ...)"
+        elif isinstance(setup, str) or hasattr(setup, "__fspath__"):
+            hint = ("; load the scenario first (jaxnav.scenario.load_example or load_scenario), then "
+                    "jaxnav.studies.setup.run_scenario(scenario, ...)")
+        raise ValueError(f"run: setup must be a jaxnav.sim.SimSetup, got {type(setup).__name__} {setup!r:.60}{hint}")
+    seed = 0
     if not isinstance(decimate, int) or isinstance(decimate, bool) or decimate < 1:
         raise ValueError(f"run: decimate must be an integer >= 1, got {decimate!r}")
     T = setup.config.dt_s
@@ -1027,7 +978,7 @@ def run(scenario_or_parts, *, max_time_s: float, decimate: int = 1, key=None, dr
         raise ValueError(f"run: max_time_s must be a positive number of seconds, got {max_time_s!r}")
     n_log = int(math.floor(max_time_s / (decimate * T) + 1e-9))
     if n_log < 1:
-        raise ValueError(f"run: max_time_s = {max_time_s} s is shorter than one logged step ({decimate} x {T} s)")
+        raise ValueError(f"run: max_time_s = {max_time_s} s is shorter than one logged interval ({decimate} x {T} s)")
     if key is None:
         key = jax.random.key(seed)
     return simulate_jit(

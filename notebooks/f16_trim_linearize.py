@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxnav.aircraft import default_params
-from jaxnav.linearize import (
+from jaxnav.aircraft.linearize import (
     DEFAULT_F16_STATES,
     THESIS_OUTPUTS,
     THESIS_STATES,
@@ -40,11 +40,11 @@ from jaxnav.linearize import (
     f16_input_scales,
     linearize_f16,
     modes,
-    plot_sigma,
     scale_inputs,
     sigma,
 )
-from jaxnav.trim import trim_level
+from jaxnav.aircraft.trim import trim_level
+from jaxnav.plots import plot_sigma
 
 FT = 0.3048
 

@@ -4,8 +4,8 @@ A manoeuvring flight (straight, turns, climb, acceleration) is generated with
 :func:`jaxnav.nav.trajectory.generate`; ``--draws`` Monte Carlo draws of the
 external INS with a tactical-grade IMU (:data:`jaxnav.nav.imu.PRESETS`) and
 random initial errors run as one jitted, vmapped call
-(:func:`jaxnav.nav.ins_montecarlo.run_ins_draws`); the linear error model
-(:func:`jaxnav.nav.ins_montecarlo.linear_error_statistics`) predicts σ(t).
+(:func:`jaxnav.studies.ins_draws.run_ins_draws`); the linear error model
+(:func:`jaxnav.studies.ins_draws.linear_error_statistics`) predicts σ(t).
 The script prints, per component, max over t > 10 s of |RMS/σ − 1| and
 saves ``ins_covariance_vs_montecarlo.png`` (and the numbers as ``.npz``).
 
@@ -66,7 +66,8 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     from jaxnav.nav import imu
-    from jaxnav.nav import ins_montecarlo as mc
+    from jaxnav.studies import ins_draws as mc
+    from jaxnav.nav import ins_draw
     from jaxnav.nav import trajectory as tr
 
     os.makedirs(args.out, exist_ok=True)
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
         f64(np.deg2rad(58.4)), f64(np.deg2rad(15.6)), f64(3000.0), f64(200.0), f64(0.3), f64(0.0), f64(0.0)
     )
     segments = _segments(tr, args.seconds)
-    spec = mc.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
+    spec = ins_draw.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
 
     t0 = time.perf_counter()
     traj = jax.jit(lambda s: tr.generate(s, segments, args.dt))(start)

@@ -1,6 +1,6 @@
-"""Tests of the Adams–Bashforth–Moulton integrators (jaxnav.integrate.abm).
+"""Tests of the Adams–Bashforth–Moulton integrators (jaxnav.math.integrate.abm).
 
-References used: exact solutions of :mod:`jaxnav.integrate.problems`
+References used: exact solutions of :mod:`jaxnav.math.integrate.problems`
 (exponentials, sin/cos, Jacobi elliptic functions from SciPy), SciPy's
 ``solve_ivp`` (DOP853), the classic Adams coefficient tables of Hairer,
 Nørsett & Wanner, *Solving ODEs I*, §III.1, exact polynomial integrals from
@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from jaxnav.integrate import problems
-from jaxnav.integrate._base import solve
-from jaxnav.integrate.abm import ABM4, ABMVar, _adams_tables
-from jaxnav.integrate.rk4 import RK4
+from jaxnav.math.integrate import problems
+from jaxnav.math.integrate._base import solve
+from jaxnav.math.integrate.abm import ABM4, ABMVar, _adams_tables
+from jaxnav.math.integrate.rk4 import RK4
 
 PROBLEMS = {
     "linear_decay": problems.linear_decay(),

@@ -1,4 +1,4 @@
-"""Tests of jaxnav.atmosphere against the published U.S. Standard Atmosphere, 1976.
+"""Tests of jaxnav.math.atmosphere against the published U.S. Standard Atmosphere, 1976.
 
 Reference: NOAA / NASA / USAF, "U.S. Standard Atmosphere, 1976", NOAA-S/T 76-1562
 (USSA76). Expected values below are typed from its published tables, not
@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import atmosphere as atm
+from jaxnav.math import atmosphere as atm
 
 # USSA76 Table I (geometric altitude, metric units, pp. 50-68):
 # (Z [m], T [K], p [Pa], rho [kg/m^3], a [m/s] or None where not typed here).

@@ -1,11 +1,15 @@
 """Tests of the barometric altimeter error model (jaxnav.nav.baro)."""
 
+import copy
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.stats
 
+from jaxnav import scenario
 from jaxnav.nav import baro
 from jaxnav.nav.imu import MeanStd
 
@@ -76,3 +80,45 @@ def test_non_scalar_altitude_raises():
     e = baro.draw_baro_errors(jax.random.key(0), baro.BaroErrorSpec.zeros())
     with pytest.raises(ValueError, match="alt_true_m"):
         baro.baro_measure(jnp.zeros(2), e, jax.random.key(0), 0)
+
+
+# (kernel name, file name, file unit, SI per file unit, drawn, limit) as jaxnav has always read them
+BARO_SCHEMA = (
+    ("pressure_bias_Pa", "pressure_bias_Pa", "Pa", 1.0, True, 5000.0),
+    ("scale_factor", "scale_factor_ppm", "ppm", 1e-6, True, 2e5),
+    ("alt_bias_m", "alt_bias_m", "m", 1.0, True, 1000.0),
+    ("noise_std_m", "noise_std_m", "m", 1.0, False, 1000.0),
+)
+
+
+def test_baro_spec_and_config_fields_are_the_table_in_the_published_order():
+    assert tuple(f.name for f in baro.BARO_ERROR_FIELDS) == tuple(r[0] for r in BARO_SCHEMA) == baro.BaroErrorSpec._fields
+    assert tuple(f.name for f in dataclasses.fields(scenario.BaroConfig)) == tuple(r[1] for r in BARO_SCHEMA)
+    assert set(baro.BaroErrors._fields) == set(baro.BaroErrorSpec._fields)
+    for (_, _, unit, to_si, drawn, hi), f in zip(BARO_SCHEMA, baro.BARO_ERROR_FIELDS):
+        assert (f.file_unit, f.to_si, f.drawn, f.hi) == (unit, to_si, drawn, hi)
+        assert f"{f.name}: " in baro.BaroErrorSpec.__doc__ and f"{f.file_name}: " in scenario.BaroConfig.__doc__
+    assert scenario.BaroConfig() == scenario.BaroConfig(scenario.MeanStd1(), scenario.MeanStd1(), scenario.MeanStd1(), 0.0)
+
+
+@pytest.mark.parametrize("row", BARO_SCHEMA, ids=[r[1] for r in BARO_SCHEMA])
+def test_scenario_baro_field_converts_and_names_field_value_and_range_outside(row):
+    name, file_name, unit, to_si, drawn, hi = row
+    base = scenario.scenario_to_dict(scenario.load_example("simple_ins"))
+
+    def load(value):
+        d = copy.deepcopy(base)
+        d["sensors"]["baro"] = {file_name: value}
+        return scenario.scenario_from_dict(d)
+
+    spec = load({"mean": -hi, "std": hi} if drawn else hi).baro_spec()
+    got = getattr(spec, name)
+    if drawn:
+        assert (float(got.mean), float(got.std)) == (-hi * to_si, hi * to_si)
+    else:
+        assert float(got) == hi * to_si
+    with pytest.raises(scenario.ScenarioError) as info:
+        load({"mean": hi * 1.01} if drawn else hi * 1.01)
+    text = str(info.value)
+    assert (f"sensors.baro.{file_name}.mean" if drawn else f"sensors.baro.{file_name}") in text
+    assert f"{hi:g}] {unit}" in text, text

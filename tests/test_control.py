@@ -15,7 +15,8 @@ import pytest
 from jaxnav import control as C
 from jaxnav.aircraft import F16Controls, default_params, engine_command_pct, engine_thrust_N
 from jaxnav.aircraft.flat_earth import flat_earth_derivative, flat_earth_state, vel_b_from_airspeed
-from jaxnav.trim import trim_level
+from jaxnav.aircraft.trim import trim_level
+from jaxnav.studies.flat_earth import simulate_flat_earth
 
 DEG = math.pi / 180.0
 G = 9.80665
@@ -91,7 +92,7 @@ def _scenarios(ap):
 
 
 def _sim(x0, cmds, params):
-    return C.simulate_flat_earth(x0, C.init_autopilot_state(), cmds, params, AC)
+    return simulate_flat_earth(x0, C.init_autopilot_state(), cmds, params, AC)
 
 
 _sim_batch = jax.jit(jax.vmap(_sim))
@@ -190,7 +191,7 @@ def test_bad_inputs_raise_value_error(ap):
     x = trim_level(200.0, 3000.0, AC).state
     cmds = _commands(3, 200.0)
     with pytest.raises(ValueError, match="substeps"):
-        C.simulate_flat_earth(x, C.init_autopilot_state(), cmds, ap, AC, substeps=0)
+        simulate_flat_earth(x, C.init_autopilot_state(), cmds, ap, AC, substeps=0)
     one = jax.tree_util.tree_map(lambda a: a[0], cmds)
     z, z3 = jnp.zeros(()), jnp.zeros(3)
     m = C.AutopilotMeasurements(z + 200.0, z, z, z3, z3, z, z3, z, z, z, z + 2e4)

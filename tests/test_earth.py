@@ -1,4 +1,4 @@
-"""Tests of the WGS-84 earth model (jaxnav.earth).
+"""Tests of the WGS-84 earth model (jaxnav.math.earth).
 
 References used here, independent of the code under test:
 * NIMA TR8350.2, 3rd ed. (2000), Tables 3.3 and 3.4 (published derived
@@ -25,7 +25,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxnav import earth
+from jaxnav.math import earth
 
 A = 6378137.0
 F = 1.0 / 298.257223563

@@ -7,7 +7,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from jaxnav import earth
+from jaxnav.math import earth
 from jaxnav.nav import error_model as em
 from jaxnav.nav.strapdown import nav_from_euler
 

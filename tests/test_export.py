@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 import xml.etree.ElementTree as ET
 
-from jaxnav import export, montecarlo, planning, scenario, sim
+from jaxnav import export, planning, scenario, sim
+from jaxnav.studies import montecarlo
+from jaxnav.studies.setup import run_scenario
 
 KML = "{http://www.opengis.net/kml/2.2}"
 
@@ -24,7 +26,7 @@ KML = "{http://www.opengis.net/kml/2.2}"
 @pytest.fixture(scope="module")
 def run():
     sc = scenario.load_example("simple_ins")
-    return sc, sim.run(sc, max_time_s=1.0, decimate=10)
+    return sc, run_scenario(sc, max_time_s=1.0, decimate=10)
 
 
 def _study():
@@ -207,3 +209,39 @@ def test_bad_inputs_raise_value_error(run, tmp_path):
         export.to_kml(tmp_path / "e.kml", waypoints=[{"lat_deg": 95.0, "lon_deg": 0.0, "alt_m": 0.0}])
     with pytest.raises(ValueError, match="StudyResult"):
         export.study_to_csv(res.log, tmp_path / "s.csv")
+
+
+def test_every_writer_is_atomic_and_keeps_an_earlier_result_when_interrupted(run, tmp_path, monkeypatch):
+    """A writer killed mid-file leaves the earlier file as it was and no temporary file behind."""
+    import os
+
+    from jaxnav import export as E
+
+    _, run = run
+    writers = {
+        "log.npz": lambda p: E.to_npz(run, p),
+        "log.csv": lambda p: E.to_csv(run, p),
+        "path.kml": lambda p: E.to_kml(p, flown=run),
+    }
+    for name, write in writers.items():
+        path = tmp_path / name
+        write(str(path))
+        before = path.read_bytes()
+        mask = os.umask(0o022)
+        os.umask(mask)
+        assert os.stat(path).st_mode & 0o777 == 0o666 & ~mask, name  # the usual permissions, not mkstemp's 0600
+
+        real_replace = os.replace
+
+        def killed(src, dst):  # the process dies after writing the temporary file, before the rename
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(os, "replace", killed)
+        with pytest.raises(KeyboardInterrupt):
+            write(str(path))
+        monkeypatch.setattr(os, "replace", real_replace)
+        assert path.read_bytes() == before, name
+    assert sorted(os.listdir(tmp_path)) == sorted(writers)
+    # to_npz adds the suffix as NumPy does, and says where it wrote
+    E.to_npz(run, str(tmp_path / "plain"))
+    assert (tmp_path / "plain.npz").exists()

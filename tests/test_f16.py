@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from jaxnav import atmosphere
+from jaxnav.math import atmosphere
 from jaxnav.aircraft import (
     STANDARD_GRAVITY_MPS2,
     F16Config,
@@ -40,7 +40,7 @@ from jaxnav.aircraft import (
     inertia_coefficients,
     stevens_lewis_state_derivative,
 )
-from jaxnav.integrate import RK4, solve
+from jaxnav.math.integrate import RK4, solve
 
 DEG = math.pi / 180.0
 

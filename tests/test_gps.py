@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from jaxnav import earth
+from jaxnav.math import earth
 from jaxnav.nav import gps
 
 ALM_RESOURCE = importlib.resources.files("jaxnav") / "data" / "gps" / "yuma0682.405504.alm"

@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import earth, guidance, rotations
+from jaxnav.math import earth, rotations
+from jaxnav import guidance
 from jaxnav.guidance import GuidanceParams, NavInputs
 
 LAT0 = math.radians(58.4)

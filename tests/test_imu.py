@@ -1,11 +1,15 @@
 """Tests of the IMU error model (jaxnav.nav.imu), thesis §3.5 / §5.2.2."""
 
+import copy
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.stats
 
+from jaxnav import scenario, streams
 from jaxnav.nav import imu
 
 M_DRAWS = 4000
@@ -223,8 +227,8 @@ def test_gradient_of_measurement_wrt_std_is_the_standard_normal_draw():
     J_b, J_m = jax.jacfwd(meas, argnums=(0, 1))(s_b, s_m)
     # the standard normal behind the bias draw: draw with mean 0, std 1
     unit = imu.MeanStd(jnp.zeros(3), jnp.ones(3))
-    z_bias = imu.draw_gaussian(key, imu._DRAWN_FIELDS.index("accel_bias_mps2"), unit)
-    z_mis = imu.draw_gaussian(key, imu._DRAWN_FIELDS.index("accel_misalignment_rad"), unit)
+    z_bias = imu.draw_gaussian(key, streams.IMU_CONST_ACCEL_BIAS, unit)
+    z_mis = imu.draw_gaussian(key, streams.IMU_CONST_ACCEL_MISALIGNMENT, unit)
     scale = 1.0 + imu.draw_imu_errors(key, base).accel_scale_factor
     np.testing.assert_allclose(np.asarray(J_b), np.diag(np.asarray(z_bias)), rtol=1e-12, atol=0)
     # misalignment: ∂/∂σ_j of (1 + s)(I − [(μ + σ z)×]) f = −(1 + s) ∂[θ×]f/∂θ_j z_j = (1+s) [f×] e_j z_j
@@ -257,3 +261,81 @@ def test_bad_spec_raises_value_error_naming_field():
     with pytest.raises(ValueError, match="f_true_b"):
         e = imu.draw_imu_errors(jax.random.key(0), _zero_spec())
         imu.imu_measure(jnp.zeros(2), jnp.zeros(3), e, jax.random.key(0), 0, 0.01, imu.init_imu_noise_state(e, jax.random.key(0)))
+
+
+# --- the field table: one declaration, and the public types agree with it -----------------
+
+# (kernel name, file name, file unit, drawn, file range) as jaxnav has always read them
+IMU_SCHEMA = (
+    ("accel_misalignment_rad", "accel_misalignment_mrad", "mrad", True, (-100.0, 100.0)),
+    ("gyro_misalignment_rad", "gyro_misalignment_mrad", "mrad", True, (-100.0, 100.0)),
+    ("accel_scale_factor", "accel_scale_factor_ppm", "ppm", True, (-1e5, 1e5)),
+    ("gyro_scale_factor", "gyro_scale_factor_ppm", "ppm", True, (-1e5, 1e5)),
+    ("accel_bias_mps2", "accel_bias_ug", "µg", True, (-1e6, 1e6)),
+    ("gyro_bias_radps", "gyro_bias_dph", "deg/h", True, (-1e5, 1e5)),
+    ("accel_noise_density_mps2_rthz", "accel_noise_ug_rthz", "µg/√Hz", False, (0.0, 1e5)),
+    ("gyro_noise_density_radps_rthz", "gyro_noise_deg_rth", "deg/√h", False, (0.0, 100.0)),
+    ("accel_gm_std_mps2", "accel_gm_std_ug", "µg", False, (0.0, 1e6)),
+    ("accel_gm_time_s", "accel_gm_time_s", "s", False, (0.0, 1e7)),
+    ("gyro_gm_std_radps", "gyro_gm_std_dph", "deg/h", False, (0.0, 1e5)),
+    ("gyro_gm_time_s", "gyro_gm_time_s", "s", False, (0.0, 1e7)),
+    ("accel_rw_density_mps3_rthz", "accel_rw_ug_rth", "µg/√h", False, (0.0, 1e5)),
+    ("gyro_rw_density_radps2_rthz", "gyro_rw_dph_rth", "deg/h/√h", False, (0.0, 1e5)),
+)
+
+
+def test_imu_spec_and_config_fields_are_the_table_in_the_published_order():
+    names = tuple(row[0] for row in IMU_SCHEMA)
+    assert tuple(f.name for f in imu.IMU_ERROR_FIELDS) == names == imu.ImuErrorSpec._fields
+    files = tuple(row[1] for row in IMU_SCHEMA)
+    assert tuple(f.file_name for f in imu.IMU_ERROR_FIELDS) == files
+    assert tuple(f.name for f in dataclasses.fields(scenario.ImuConfig)) == ("preset",) + files
+    for (name, _, unit, drawn, _), f in zip(IMU_SCHEMA, imu.IMU_ERROR_FIELDS):
+        assert (f.file_unit, f.drawn) == (unit, drawn), name
+        assert isinstance(getattr(imu.PRESETS["tactical"], name), imu.MeanStd) == drawn, name
+    # ImuErrors: every table field (the drawn value or the process parameter) plus the two matrices
+    assert set(imu.ImuErrors._fields) == set(names) | {"accel_misalignment", "gyro_misalignment"}
+    # the docstrings are generated from the table
+    for f in imu.IMU_ERROR_FIELDS:
+        assert f"{f.name}: " in imu.ImuErrorSpec.__doc__ and f.stream in imu.ImuErrorSpec.__doc__
+        assert f"{f.file_name}: " in scenario.ImuConfig.__doc__
+
+
+@pytest.mark.parametrize("row", IMU_SCHEMA, ids=[row[1] for row in IMU_SCHEMA])
+def test_scenario_imu_field_accepts_its_range_and_names_field_value_and_range_outside(row):
+    name, file_name, unit, drawn, (lo, hi) = row
+    base = scenario.scenario_to_dict(scenario.load_example("simple_ins"))
+
+    def load(value):
+        d = copy.deepcopy(base)
+        d["sensors"]["imu"] = {"preset": "tactical", file_name: value}
+        return scenario.scenario_from_dict(d)
+
+    edge = {"mean": [lo, hi, 0.0], "std": hi} if drawn else hi
+    spec = load(edge).imu_spec()
+    field = next(f for f in imu.IMU_ERROR_FIELDS if f.name == name)
+    got = getattr(spec, name)
+    if drawn:
+        np.testing.assert_array_equal(got.mean, np.array([lo, hi, 0.0]) * field.to_si)
+        np.testing.assert_array_equal(got.std, np.full(3, hi * field.to_si))
+        bad, where = {"mean": 0.0, "std": -1.0}, f"sensors.imu.{file_name}.std"
+    else:
+        np.testing.assert_array_equal(got, np.array([hi, hi, hi]) * field.to_si)
+        bad, where = [0.0, 0.0, hi * 1.5], f"sensors.imu.{file_name}[2]"
+    with pytest.raises(scenario.ScenarioError) as info:
+        load(bad)
+    text = str(info.value)
+    assert where in text and f"{hi:g}] {unit}" in text, text
+    if name.endswith("_time_s"):  # correlation times: zero is excluded
+        with pytest.raises(scenario.ScenarioError, match=r"\(0, 1e\+07\] s"):
+            load(0.0)
+
+
+def test_spec_zeros_is_error_free_with_hour_long_correlation_times():
+    spec = imu.ImuErrorSpec.zeros()
+    for f in imu.IMU_ERROR_FIELDS:
+        value = getattr(spec, f.name)
+        leaves = (value.mean, value.std) if f.drawn else (value,)
+        expect = 3600.0 if f.name.endswith("_time_s") else 0.0
+        for leaf in leaves:
+            np.testing.assert_array_equal(leaf, np.full(3, expect), err_msg=f.name)

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxnav import rotations
+from jaxnav.math import rotations
 from jaxnav.estimation import ins_gps as ig
 from jaxnav.nav import baro, error_model, imu
 from jaxnav.nav import trajectory as tj
-from jaxnav.nav.ins_montecarlo import InsDrawSpec
+from jaxnav.nav.ins_draw import InsDrawSpec
 from jaxnav.nav.strapdown import NavState, nav_errors, strapdown_derivative
 
 DT_IMU = 0.04
@@ -281,7 +281,7 @@ def test_bad_inputs_are_named(draws):
 
 def test_same_ins_errors_as_the_ins_monte_carlo(traj, draws):
     """Sub-keys 0–2 are those of run_ins_draws: the free INS errors agree to round-off."""
-    from jaxnav.nav.ins_montecarlo import run_ins_draws
+    from jaxnav.studies.ins_draws import run_ins_draws
 
     r = run_ins_draws(traj, _spec().ins, jax.random.key(11), 2, decimate=PER_EPOCH)
     np.testing.assert_allclose(r.errors.pos_ned_m, draws.truth_state[:2, :, 0:3], rtol=0, atol=1e-9)

@@ -52,7 +52,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from jaxnav import earth, rotations
+from jaxnav.math import earth, rotations
 from jaxnav.nav import error_model as em
 from jaxnav.nav import imu
 from jaxnav.nav import strapdown as sd

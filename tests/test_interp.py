@@ -1,4 +1,4 @@
-"""Tests of jaxnav.interp against numpy.interp, scipy's RegularGridInterpolator,
+"""Tests of jaxnav.math.interp against numpy.interp, scipy's RegularGridInterpolator,
 exact reproduction of (bi)linear functions, and finite differences."""
 
 import jax
@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.interpolate import RegularGridInterpolator
 
-from jaxnav.interp import interp1d, interp2d
+from jaxnav.math.interp import interp1d, interp2d, segment
 
 
 def _axis(rng, n, lo=-3.0, hi=5.0):
@@ -342,9 +342,38 @@ def test_non_increasing_host_breakpoints_raise_value_error():
         interp2d(0.5, 0.5, [0.0, 1.0], [1.0, 0.0], np.zeros((2, 2)))
 
 
+def test_concrete_device_breakpoints_and_tables_are_checked_too():
+    # JAX arrays outside jit are concrete: decreasing, repeated or non-finite axes and tables raise
+    with pytest.raises(ValueError, match=r"interp1d: xp must be strictly increasing, but xp\[0\] = 3\.0 and xp\[1\] = 1\.0"):
+        interp1d(0.5, jnp.array([3.0, 1.0, 0.0]), jnp.zeros(3))
+    with pytest.raises(ValueError, match=r"segment: xp must be strictly increasing, but xp\[1\] = 1\.0 and xp\[2\] = 1\.0"):
+        segment(0.5, jnp.array([0.0, 1.0, 1.0]))
+    with pytest.raises(ValueError, match=r"interp2d: xp must be finite, but xp\[1\] = nan"):
+        interp2d(0.5, 0.5, jnp.array([0.0, jnp.nan]), jnp.array([0.0, 1.0]), jnp.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"interp1d: fp must be finite, but fp\[2\] = inf"):
+        interp1d(0.5, jnp.array([0.0, 1.0, 2.0]), jnp.array([0.0, 1.0, jnp.inf]))
+    with pytest.raises(ValueError, match=r"interp2d: fp must be finite, but fp\[1, 0\] = nan"):
+        interp2d(0.5, 0.5, [0.0, 1.0], [0.0, 1.0], np.array([[0.0, 1.0], [np.nan, 1.0]]))
+    # a constant closed over inside jit is concrete when traced: checked once, at tracing
+    bad = jnp.array([0.0, 2.0, 1.0])
+    with pytest.raises(ValueError, match="xp must be strictly increasing"):
+        jax.jit(lambda x: interp1d(x, bad, jnp.zeros(3)))(0.5)
+
+
+def test_traced_breakpoints_are_not_checked_and_jit_gives_the_eager_numbers(rng):
+    xp = jnp.asarray(np.cumsum(rng.uniform(0.1, 1.0, 7)))
+    fp = jnp.asarray(rng.normal(size=7))
+    x = jnp.asarray(rng.uniform(-1.0, 6.0, 40))
+    eager = interp1d(x, xp, fp)
+    jitted = jax.jit(lambda a, b, c: interp1d(a, b, c))(x, xp, fp)
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(eager), rtol=1e-15, atol=1e-15)
+    # a decreasing traced axis raises nothing (it cannot be inspected); the result is the caller's problem
+    jax.jit(lambda b: interp1d(0.5, b, jnp.zeros(3)))(jnp.array([3.0, 1.0, 0.0]))
+
+
 def test_segment_reproduces_interp1d_and_interp2d_on_stacked_tables(rng):
     """segment() + a weighted sum of a slice equals interp1d/interp2d (the F-16 model's shared lookups)."""
-    from jaxnav.interp import segment
+    from jaxnav.math.interp import segment
 
     xp, yp = _axis(rng, 9), _axis(rng, 6, lo=-1.0, hi=2.0)
     tables = rng.normal(size=(3, 9, 6))

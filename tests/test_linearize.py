@@ -1,4 +1,4 @@
-"""Tests of jaxnav.linearize: Jacobians, modes, singular values, coupling table.
+"""Tests of jaxnav.aircraft.linearize: Jacobians, modes, singular values, coupling table.
 
 Published values used:
 * Stevens, Lewis & Johnson, *Aircraft Control and Simulation*, 3rd ed. 2015,
@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from jaxnav.aircraft import SOURCE_GRAVITY_MPS2, default_params, stevens_lewis_state_derivative
-from jaxnav.linearize import (
+from jaxnav.aircraft.linearize import (
     DEFAULT_F16_STATES,
     THESIS_OUTPUTS,
     THESIS_STATES,
@@ -43,7 +43,7 @@ from jaxnav.linearize import (
     scale_inputs,
     sigma,
 )
-from jaxnav.trim import trim_level
+from jaxnav.aircraft.trim import trim_level
 
 FT = 0.3048
 DEG = math.pi / 180.0

@@ -1,4 +1,4 @@
-"""Monte Carlo studies (jaxnav.montecarlo): determinism, resume, failed draws, statistics.
+"""Monte Carlo studies (jaxnav.studies.montecarlo): determinism, resume, failed draws, statistics.
 
 A short flight (the start of the shipped simple_ins route, tactical-grade IMU
 errors and random initial INS errors, 3 s logged every 0.1 s) keeps every
@@ -17,9 +17,10 @@ import jax
 import numpy as np
 import pytest
 
-from jaxnav import montecarlo as mc
+from jaxnav.studies import montecarlo as mc
 from jaxnav import scenario as S
 from jaxnav import sim
+from jaxnav.studies.setup import closed_loop_setup
 
 N_DRAWS = 12
 T_S = 3.0
@@ -70,7 +71,7 @@ def reference(tmp_path_factory):
 
 def test_statistics_equal_numpy_over_single_runs(reference):
     """RMS, mean, std, max and percentiles equal NumPy over N independent single-trajectory runs."""
-    setup = sim.setup_from_scenario(SCENARIO)
+    setup = closed_loop_setup(SCENARIO)
     key = jax.random.key(11)
     runs = [sim.run(setup, max_time_s=T_S, decimate=DECIMATE, key=key, draw_index=i) for i in range(N_DRAWS)]
     pos = np.stack([np.asarray(r.log.ins_pos_err_ned_m) for r in runs])
@@ -286,14 +287,154 @@ def test_monte_carlo_rms_agrees_with_the_linear_covariance_within_sampling_error
     res = mc.run_study(sc, COV_DRAWS, str(tmp_path / "cov"), max_time_s=COV_T_S, decimate=100, lanes=64,
                        progress=False)  # fmt: skip
     assert res.n_used == COV_DRAWS
-    np.testing.assert_allclose(res.time_s, np.asarray(pred.t_s)[1:], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res.time_s, np.asarray(pred.t_s), rtol=0, atol=1e-9)
     bound = 4.0 / np.sqrt(2.0 * COV_DRAWS)
     late = res.time_s > 10.0
     ratios = []
     for name, lin in (("ins_pos_err_ned_m", pred.rms.pos_ned_m), ("ins_vel_err_ned_mps", pred.rms.vel_ned_mps),
                       ("ins_psi_rad", pred.rms.psi_rad)):  # fmt: skip
-        ratio = res.rms[name][late] / np.asarray(lin)[1:][late]
+        ratio = res.rms[name][late] / np.asarray(lin)[late]
         assert np.all(np.abs(ratio - 1.0) <= bound), (name, float(np.abs(ratio - 1.0).max()))
         ratios.append(ratio)
     mean_ratio = float(np.mean(ratios))
     assert abs(mean_ratio - 1.0) <= 0.03, mean_ratio
+
+
+# --- robust study folders --------------------------------------------------------------------
+
+
+def test_a_corrupt_chunk_is_named_and_computed_again(tmp_path, reference):
+    out = tmp_path / "corrupt"
+    _study(tmp_path, "corrupt", chunk_size=4, devices=jax.devices()[:1])
+    victim = out / "chunks" / "chunk_000001.npz"
+    victim.write_bytes(victim.read_bytes()[:200])  # truncated, as by a full disk outside jaxnav
+    with pytest.warns(RuntimeWarning, match="chunk_000001.npz.*computed again"):
+        res = _study(tmp_path, "corrupt", chunk_size=4, devices=jax.devices()[:1])
+    _assert_identical(reference, res)
+
+
+def test_chunks_claimed_by_a_live_process_are_left_to_it_and_stale_claims_are_taken_over(tmp_path, reference):
+    out = tmp_path / "claims"
+    os.makedirs(out / "claims")
+    live = dict(pid=os.getppid(), host=socket.gethostname(), time=time.time())  # the parent process is alive
+    (out / "claims" / "claim_000001.json").write_text(json.dumps(live))
+    res = _study(tmp_path, "claims", chunk_size=4, devices=jax.devices()[:1])
+    assert res is None  # chunk 1 is another live process' work
+    assert sorted(os.listdir(out / "chunks")) == ["chunk_000000.npz", "chunk_000002.npz"]
+    # the owner is gone: a pid that does not exist on this host
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / "claims" / "claim_000001.json").write_text(json.dumps(dict(live, pid=dead.pid)))
+    res = _study(tmp_path, "claims", chunk_size=4, devices=jax.devices()[:1])
+    _assert_identical(reference, res)
+    assert os.listdir(out / "claims") == []  # released after the chunk
+    # a claim older than the timeout is stale whoever holds it; a fresh live one is not
+    path = str(tmp_path / "claim.json")
+    with open(path, "w") as fh:
+        fh.write(json.dumps(live))
+    assert not mc._try_claim(path, 3600.0)
+    os.utime(path, (time.time() - 7200.0, time.time() - 7200.0))
+    assert mc._try_claim(path, 3600.0)
+    assert json.loads(open(path).read())["pid"] == os.getpid()
+
+
+def test_racing_claims_give_each_chunk_to_exactly_one_claimant(tmp_path):
+    import concurrent.futures as cf
+
+    # 16 claimants of one free chunk at once (O_CREAT | O_EXCL): exactly one gets it
+    path = str(tmp_path / "claim_000000.json")
+    barrier = __import__("threading").Barrier(16)
+
+    def claim(_):
+        barrier.wait()
+        fd_free = mc._try_claim(path, 3600.0)
+        return fd_free
+
+    with cf.ThreadPoolExecutor(16) as pool:
+        # this process' own claims count as its leftovers, so the threads pose as one live other process
+        # once the file exists: patch the staleness check to "live" for the race
+        orig = mc._claim_is_stale
+        mc._claim_is_stale = lambda p, t: (False, "")
+        try:
+            got = list(pool.map(claim, range(16)))
+        finally:
+            mc._claim_is_stale = orig
+    assert sum(got) == 1
+    # a claim held by another live pid is never taken
+    other = json.dumps(dict(pid=os.getppid(), host=socket.gethostname(), time=time.time()))
+    with open(path, "w") as fh:
+        fh.write(other)
+    with cf.ThreadPoolExecutor(8) as pool:
+        assert not any(pool.map(lambda _: mc._try_claim(path, 3600.0), range(16)))
+
+
+def test_default_chunk_checkpoints_about_every_minute_in_several_chunks():
+    # 256 draws of 600 s at T = 0.01 s (60 000 steps), 64 lanes on 1 device: 100 draws a minute at 1e5 steps/s
+    c = mc.default_chunk_size(256, 60_000, 64)
+    assert c == 64 and -(-256 // c) == 4
+    # short flights: the time rule allows the whole study, the several-chunks rule cuts it in four
+    assert mc.default_chunk_size(256, 100, 64) == 64
+    assert mc.default_chunk_size(4096, 1000, 64) == 1024
+    # the time rule: 10 000 draws of 30 000 steps on 2 devices of 64 lanes: 400 a minute → 384 (a multiple of 128)
+    assert mc.default_chunk_size(10_000, 30_000, 128, n_devices=2) == 384
+    # never below one quantum, never more than the draws rounded up to one
+    assert mc.default_chunk_size(3, 10**7, 4) == 4
+
+
+def test_scenario_chunk_size_and_decimation_act(tmp_path, reference):
+    d = S.scenario_to_dict(SCENARIO)
+    d["montecarlo"]["chunk_size"] = 8
+    sc = S.scenario_from_dict(d)
+    res = mc.run_study(sc, N_DRAWS, str(tmp_path / "chunk8"), max_time_s=T_S, decimate=DECIMATE, lanes=LANES,
+                       devices=jax.devices()[:1], progress=False)  # fmt: skip
+    with open(tmp_path / "chunk8" / "manifest.json") as fh:
+        assert json.load(fh)["chunk_size"] == 8
+    assert sorted(os.listdir(tmp_path / "chunk8" / "chunks")) == ["chunk_000000.npz", "chunk_000001.npz"]
+    _assert_identical(reference, res)
+    d["montecarlo"]["chunk_size"] = 6
+    with pytest.raises(ValueError, match="montecarlo.chunk_size = 6 must be a multiple of lanes = 4"):
+        mc.run_study(S.scenario_from_dict(d), N_DRAWS, str(tmp_path / "chunk6"), max_time_s=T_S, decimate=DECIMATE,
+                     lanes=LANES, progress=False)  # fmt: skip
+    assert not (tmp_path / "chunk6").exists()
+    # decimation 3: statistics every 3rd logged sample of the reference (same draws, same times)
+    d["montecarlo"].pop("chunk_size")
+    d["montecarlo"]["decimation"] = 3
+    dec = mc.run_study(S.scenario_from_dict(d), N_DRAWS, str(tmp_path / "dec3"), max_time_s=T_S, decimate=DECIMATE,
+                       lanes=LANES, devices=jax.devices()[:1], progress=False)  # fmt: skip
+    keep = [int(np.argmin(np.abs(reference.time_s - t))) for t in dec.time_s]
+    assert len(dec.time_s) == (len(reference.time_s) - 1) // 3 + 1  # t = 0 and every 3rd logged time after it
+    np.testing.assert_allclose(dec.time_s, reference.time_s[keep], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.diff(dec.time_s), 3 * DECIMATE * 0.01, rtol=1e-9)
+    for k in reference.variables:
+        np.testing.assert_allclose(dec.rms[k], reference.rms[k][keep], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(dec.final[k], reference.final[k], rtol=1e-9, atol=1e-12)
+
+
+def test_identical_draws_are_refused_unless_forced(tmp_path):
+    shipped = S.load_example("simple_ins")  # thesis IMU preset: fixed errors, no noise, zero initial errors
+    assert "std is zero" in mc.identical_draws_reason(shipped)
+    assert mc.identical_draws_reason(SCENARIO) is None
+    d = S.scenario_to_dict(SCENARIO)
+    d["simulation"]["subsystems"]["external_ins"] = False
+    assert "external INS is off" in mc.identical_draws_reason(S.scenario_from_dict(d))
+    with pytest.raises(ValueError, match="identical because .*force=True"):
+        mc.run_study(shipped, 4, str(tmp_path / "same"), max_time_s=T_S, decimate=DECIMATE, lanes=LANES)
+    assert not (tmp_path / "same").exists()
+    res = mc.run_study(shipped, 4, str(tmp_path / "same"), max_time_s=T_S, decimate=DECIMATE, lanes=LANES,
+                       devices=jax.devices()[:1], progress=False, force=True)  # fmt: skip
+    assert np.all(res.std["ins_pos_err_ned_m"] == 0.0)  # what the refusal protects against
+    assert "all draws are identical because" in res.summary()
+    assert "flight time 3 s: given" in res.summary()
+    assert mc.load_result(str(tmp_path / "same")).identical_reason == res.identical_reason
+
+
+def test_bad_time_and_folder_arguments_raise_before_anything_is_created(tmp_path):
+    for bad in (float("inf"), -5.0, float("nan")):
+        with pytest.raises(ValueError, match="max_time_s"):
+            _study(tmp_path, "t", max_time_s=bad)
+    with pytest.raises(ValueError, match="multiple of lanes"):
+        _study(tmp_path, "c", chunk_size=10)
+    assert not (tmp_path / "t").exists() and not (tmp_path / "c").exists()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="is a file"):
+        _study(tmp_path, "file")

@@ -28,7 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import earth, scenario, sim
+from jaxnav.math import earth
+from jaxnav import scenario, sim
+from jaxnav.studies.setup import closed_loop_setup
 from jaxnav.nav import imu
 from jaxnav.nav import validation as va
 
@@ -39,7 +41,7 @@ DECIMATE = 100  # log every 1 s
 def _padded(name, n_waypoints):
     """A shipped flight with its route padded to ``n_waypoints`` (same shapes: one compile for both flights)."""
     sc = scenario.load_example(name)
-    setup = sim.setup_from_scenario(sc)
+    setup = closed_loop_setup(sc)
     old = setup.params.route
     route = jax.tree_util.tree_map(lambda new, o: jnp.asarray(new, o.dtype), sc.route_pytree(max_waypoints=n_waypoints), old)
     return setup._replace(params=setup.params._replace(route=route))
@@ -47,7 +49,7 @@ def _padded(name, n_waypoints):
 
 @pytest.fixture(scope="module")
 def validation_flights():
-    man = sim.setup_from_scenario(scenario.load_example("validation_manoeuvring"))
+    man = closed_loop_setup(scenario.load_example("validation_manoeuvring"))
     n = man.params.route.lat_rad.shape[0]
     level = _padded("validation_level", n)
     out = {}
@@ -105,7 +107,7 @@ def _equator_setup():
     # barometer through the third-order baro-inertial loop (τ = 30 s)
     d["simulation"]["subsystems"]["baro_aiding"] = True
     d["sensors"] = {"baro": {"noise_std_m": 0.0}}
-    return sim.setup_from_scenario(scenario.scenario_from_dict(d))
+    return closed_loop_setup(scenario.scenario_from_dict(d))
 
 
 def _single_error_spec(accel_bias=(0.0, 0.0, 0.0), gyro_bias=(0.0, 0.0, 0.0)):

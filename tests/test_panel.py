@@ -22,7 +22,8 @@ from matplotlib.colors import to_rgba  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from jaxnav import panel, scenario, sim  # noqa: E402
+from jaxnav import panel, scenario  # noqa: E402
+from jaxnav.studies.setup import run_scenario
 
 # Trigonometry on float64 of O(1) values: a few ulps. 1e-9 leaves a wide
 # margin and still fails for any wrong sign, offset or unit (degrees vs rad).
@@ -33,7 +34,7 @@ GEOM_TOL = 1e-9
 @pytest.fixture(scope="module")
 def run():
     sc = scenario.load_example("gcas_ridge")
-    res = sim.run(sc, max_time_s=15.0, decimate=10)
+    res = run_scenario(sc, max_time_s=15.0, decimate=10)
     return sc, res.log, sc.terrain_grid()
 
 
@@ -64,7 +65,7 @@ def _edited(log, i, *, pitch=None, roll=None, gcas=None):
 def test_run_has_gcas_on_and_off(run):
     _, log, _ = run
     g = _np(log, "gcas_active")
-    assert g.shape == (150,)
+    assert g.shape == (151,)  # rows at t = 0, 0.1, ..., 15 s
     assert not g[0] and g.any(), "the ridge scenario must give rows with GCAS off and on"
 
 
@@ -158,7 +159,7 @@ def test_gif_has_expected_frames(run, tmp_path):
     assert isinstance(anim, animation.FuncAnimation)
     assert out.exists() and out.stat().st_size > 0
     with Image.open(out) as im:
-        assert im.n_frames == len(range(0, 150, stride))  # 0, 40, 80, 120
+        assert im.n_frames == len(range(0, 151, stride))  # rows 0, 40, 80, 120 of 151
     assert anim.panel.index == 120
 
 
@@ -166,7 +167,7 @@ def test_to_jshtml_for_notebooks(run):
     _, log, grid = run
     anim = panel.animate(log, grid, fps=2, stride=75, dpi=30)
     html = anim.to_jshtml()
-    assert html.count("data:image/png;base64") == 2  # rows 0 and 75
+    assert html.count("data:image/png;base64") == 3  # rows 0, 75 and 150
 
 
 def test_mp4_needs_ffmpeg(run, tmp_path, monkeypatch):
@@ -180,8 +181,8 @@ def test_mp4_needs_ffmpeg(run, tmp_path, monkeypatch):
 def test_bad_input(run, tmp_path):
     _, log, grid = run
     p = panel.InstrumentPanel(Figure(), log, grid)
-    with pytest.raises(ValueError, match="i = 150"):
-        p.draw(150)
+    with pytest.raises(ValueError, match="i = 151"):
+        p.draw(151)
     with pytest.raises(ValueError, match="integer"):
         p.draw(1.5)
     batched = log._replace(alt_m=jnp.stack([log.alt_m, log.alt_m]))

@@ -20,7 +20,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.backend_bases import KeyEvent, MouseEvent  # noqa: E402
 
-from jaxnav import planner_gui, scenario, terrain  # noqa: E402
+from jaxnav import planner_gui, scenario  # noqa: E402
+from jaxnav.math import terrain  # noqa: E402
 
 
 @pytest.fixture(scope="module")

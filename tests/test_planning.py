@@ -9,7 +9,8 @@ import pytest
 import scipy.integrate
 import scipy.signal
 
-from jaxnav import earth, guidance, planning, terrain
+from jaxnav.math import earth, terrain
+from jaxnav import guidance, planning
 from jaxnav.guidance import GuidanceParams
 from jaxnav.planning import PlannerParams
 

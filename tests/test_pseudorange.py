@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import earth
+from jaxnav.math import earth
 from jaxnav.nav import gps
 from jaxnav.nav import pseudorange as pr
 

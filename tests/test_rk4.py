@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav.integrate import problems, solve
-from jaxnav.integrate.rk4 import RK4, RK4State, rk4_step
+from jaxnav.math.integrate import problems, solve
+from jaxnav.math.integrate.rk4 import RK4, RK4State, rk4_step
 
 RIGID = problems.euler_rigid_body()
 HARMONIC = problems.harmonic_oscillator()
@@ -172,3 +172,45 @@ def test_invalid_substeps_raises_value_error(substeps):
 def test_solve_rejects_bad_time_grid():
     with pytest.raises(ValueError, match="ts"):
         solve(RK4(), RIGID.fun, jnp.array([0.0]), RIGID.y0, RIGID.args)
+
+
+# --- argument checks of solve ------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        # the field returns 2 components for a 3-component state
+        (lambda: solve(RK4(), lambda t, y, a: y[:2], jnp.array([0.0, 1.0]), jnp.ones(3)),
+         r"solve: fun\(ts\[0\], y0, args\) has shape \(2,\) but y0 has shape \(3,\)"),
+        (lambda: solve(RK4(), lambda t, y, a: {"v": y["x"]}, jnp.array([0.0, 1.0]), {"x": jnp.ones(2)}),
+         "must return a pytree of the structure of y0"),
+        (lambda: solve(RK4(), lambda t, y, a: (y[0], -y[1][:1]), jnp.array([0.0, 1.0]), (jnp.ones(2), jnp.ones(2))),
+         r"fun\(ts\[0\], y0, args\)\[1\] has shape \(1,\) but y0\[1\] has shape \(2,\)"),
+        (lambda: solve(RK4(), lambda t, y, a: y.astype(jnp.float32), jnp.array([0.0, 1.0]), jnp.ones(2)),
+         "has dtype float32 but y0 has dtype float64"),
+        (lambda: solve(RK4(), lambda t, y, a: -y, jnp.array([0.0, 1.0]), jnp.arange(3)),
+         "y0 must be a floating-point array; got dtype int64"),
+        (lambda: solve(RK4(), lambda t, y, a: -y, jnp.array([0.0, 2.0, 1.0]), jnp.ones(2)),
+         r"ts must be strictly increasing, but ts\[1\] = 2\.0 and ts\[2\] = 1\.0"),
+        (lambda: solve(RK4(), lambda t, y, a: -y, [0.0, 1.0, 1.0], jnp.ones(2)), "ts must be strictly increasing"),
+        (lambda: solve(RK4(), lambda t, y, a: -y, [0.0, np.nan], jnp.ones(2)), r"ts must be finite, but ts\[1\] = nan"),
+        (lambda: solve("rk4", lambda t, y, a: -y, [0.0, 1.0], jnp.ones(2)), "solver must be a jaxnav.math.integrate solver"),
+        (lambda: solve(RK4(), None, [0.0, 1.0], jnp.ones(2)), "fun must be callable"),
+    ],
+)
+def test_solve_checks_its_arguments_before_integrating(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_solve_under_jit_checks_shapes_but_not_traced_times_and_gives_the_eager_numbers():
+    ts = jnp.linspace(0.0, 1.0, 11)
+    eager = solve(RK4(), RIGID.fun, ts, RIGID.y0, RIGID.args).ys
+    jitted = jax.jit(lambda t, y: solve(RK4(), RIGID.fun, t, y, RIGID.args).ys)(ts, RIGID.y0)
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(eager), rtol=1e-14, atol=1e-15)
+    # decreasing traced times cannot be inspected: no error while tracing
+    jax.jit(lambda t: solve(RK4(), DECAY.fun, t, DECAY.y0, DECAY.args).ys)(ts[::-1])
+    # a shape mismatch is found from shapes alone, so it raises under jit too
+    with pytest.raises(ValueError, match=r"has shape \(2,\) but y0 has shape \(3,\)"):
+        jax.jit(lambda y: solve(RK4(), lambda t, x, a: x[:2], ts, y).ys)(jnp.ones(3))

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from jaxnav.integrate import problems, solve
-from jaxnav.integrate.rk45 import RK45, RK45State, _dopri5_stages
+from jaxnav.math.integrate import problems, solve
+from jaxnav.math.integrate.rk45 import RK45, RK45State, _dopri5_stages
 
 RIGID = problems.euler_rigid_body()
 ARENSTORF = problems.arenstorf_orbit()

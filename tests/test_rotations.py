@@ -1,4 +1,4 @@
-"""Tests of jaxnav.rotations against independent references.
+"""Tests of jaxnav.math.rotations against independent references.
 
 References: numpy cross products and QR, scipy.spatial.transform.Rotation
 (its 'ZYX' intrinsic sequence is the aerospace yaw–pitch–roll sequence and
@@ -19,8 +19,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from jaxnav import rotations as rot
-from jaxnav.integrate import RK4, solve
+from jaxnav.math import rotations as rot
+from jaxnav.math.integrate import RK4, solve
 
 # ---------------------------------------------------------------------------
 # Jitted once at module level.
@@ -645,3 +645,47 @@ def test_solve_3x3_equals_numpy_solve_and_contains_no_lapack_call():
     assert "ENTRY" in text and 'custom_call_target="lapack' not in text
     with pytest.raises(ValueError, match="solve_3x3: A must have shape"):
         rot.solve_3x3(np.eye(4), np.ones(4))
+
+
+# --- value checks on concrete arguments ----------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "call, needle",
+    [
+        (lambda: rot.quat_to_dcm(np.zeros(4)), "quat_to_dcm: argument 'q' must be a non-zero quaternion"),
+        (lambda: rot.quat_to_euler(np.zeros(4)), "quat_to_euler: argument 'q' must be a non-zero quaternion"),
+        (lambda: rot.quat_normalize(jnp.zeros(4)), "quat_normalize: argument 'q' must be a non-zero quaternion"),
+        (lambda: rot.quat_rotate(np.zeros(4), np.ones(3)), "quat_rotate: argument 'q' must be a non-zero"),
+        (lambda: rot.quat_to_dcm(np.array([1.0, np.nan, 0.0, 0.0])), "quat_to_dcm: argument 'q' must be finite"),
+        (lambda: rot.quat_rotate(np.array([1.0, 0, 0, 0]), [np.inf, 0, 0]), "quat_rotate: argument 'v_b' must be finite"),
+        (lambda: rot.euler_to_dcm(np.nan, 0.0, 0.0), "euler_to_dcm: argument 'yaw_rad' must be finite"),
+        (lambda: rot.dcm_to_quat(np.zeros((3, 3))), r"dcm_to_quat: argument 'C_bl' must be a rotation matrix \(det = \+1\), got det = 0"),
+        (lambda: rot.dcm_to_euler(np.diag([1.0, 1.0, -1.0])), "dcm_to_euler: argument 'C_bl' must be a rotation matrix"),
+        (lambda: rot.dcm_to_rotation_vector(-np.eye(3)), "dcm_to_rotation_vector: argument 'C' must be a rotation"),
+        (lambda: rot.orthonormalize(np.ones((3, 3))), "orthonormalize: argument 'C' must be a rotation matrix"),
+        (lambda: rot.rotation_vector_to_dcm([0.0, np.nan, 0.0]), "rotation_vector_to_dcm: argument 'phi_vec' must be finite"),
+        (lambda: rot.solve_3x3(np.ones((3, 3)), np.ones(3)), r"solve_3x3: A is singular \(det = 0\)"),
+        (lambda: rot.solve_3x3(np.eye(3), [1.0, np.nan, 0.0]), "solve_3x3: b must be finite"),
+    ],
+)
+def test_bad_concrete_values_raise_value_error_naming_argument(call, needle):
+    with pytest.raises(ValueError, match=needle):
+        call()
+
+
+def test_traced_values_are_not_checked_and_jit_gives_the_eager_numbers():
+    # inside jit the value is unknown: a zero quaternion gives the zero matrix (homogeneous form),
+    # quat_normalize gives NaN, a zero DCM passes -- no error is raised while tracing
+    np.testing.assert_array_equal(np.asarray(j_quat_to_dcm(jnp.zeros(4))), np.zeros((3, 3)))
+    assert np.all(np.isnan(np.asarray(jax.jit(rot.quat_normalize)(jnp.zeros(4)))))
+    jax.jit(rot.dcm_to_quat)(jnp.zeros((3, 3)))
+    jax.vmap(rot.quat_to_dcm)(jnp.zeros((2, 4)))
+    # the checks do not change the numbers: eager (checked) equals jitted (unchecked) on valid input
+    q = np.array([0.9, 0.1, -0.3, 0.2])
+    np.testing.assert_allclose(np.asarray(rot.quat_to_dcm(q)), np.asarray(j_quat_to_dcm(q)), rtol=0, atol=1e-15)
+    C = np.asarray(rot.euler_to_dcm(0.3, -0.2, 1.1))
+    np.testing.assert_allclose(np.asarray(rot.dcm_to_quat(C)), np.asarray(j_dcm_to_quat(C)), rtol=0, atol=1e-15)
+    # a non-unit quaternion is allowed (|q|² times the rotation, as documented)
+    np.testing.assert_allclose(np.asarray(rot.quat_to_dcm(2.0 * q / np.linalg.norm(q))),
+                               4.0 * np.asarray(rot.quat_to_dcm(q / np.linalg.norm(q))), atol=1e-14)

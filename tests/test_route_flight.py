@@ -17,7 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import earth, planning, scenario, sim, terrain
+from jaxnav.math import earth, terrain
+from jaxnav import planning, scenario, sim
+from jaxnav.studies.setup import closed_loop_setup
 
 ROUTE_TIME_S = 600.0  # the route ends at ≈ 527 s
 DECIMATE = 10
@@ -26,7 +28,7 @@ LOG_DT_S = 0.1
 
 @pytest.fixture(scope="module")
 def route_setup():
-    return sim.setup_from_scenario(scenario.load_example("simple_ins"))
+    return closed_loop_setup(scenario.load_example("simple_ins"))
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +179,7 @@ def test_preliminary_path_agrees_with_the_flown_path(route_setup, flight):
 
 @pytest.fixture(scope="module")
 def ridge():
-    setup = sim.setup_from_scenario(scenario.load_example("gcas_ridge"))
+    setup = closed_loop_setup(scenario.load_example("gcas_ridge"))
     on = sim.run(setup, max_time_s=60.0, decimate=1)
     off_setup = setup._replace(
         params=setup.params._replace(guidance=setup.params.guidance._replace(gcas_enabled=jnp.zeros((), bool)))

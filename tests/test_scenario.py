@@ -11,8 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxnav import guidance, scenario as S, terrain
-from jaxnav.integrate import ABM4, RK4, RK45, ABMVar
+from jaxnav import guidance, scenario as S
+from jaxnav.math import terrain
+from jaxnav.math.integrate import ABM4, RK4, RK45, ABMVar
 from jaxnav.nav import imu
 
 G0 = 9.80665  # standard gravity [m/s²] (CGPM 1901), written out to check the unit conversions
@@ -161,8 +162,8 @@ INVALID = [
     ("aircraft.xcg", 0.5, "[0.15, 0.45]"),
     ("simulation.rtol", 1.0, "[1e-12, 0.1]"),
     ("simulation.rtol", 1e-13, "[1e-12, 0.1]"),
-    ("simulation.major_step_s", 0.2, "(0, 0.1] s"),
-    ("simulation.major_step_s", 0.0, "(0, 0.1] s"),
+    ("simulation.major_step_s", 0.2, "[0.0001, 0.1] s"),
+    ("simulation.major_step_s", 0.0, "[0.0001, 0.1] s"),
     ("simulation.max_time_s", -2.0, "-1 (until the end of the route)"),
     ("simulation.outputs.nav_decimation", 0, "an integer in [1,"),
     ("simulation.outputs.aero_decimation", 2.0, "an integer in [1,"),
@@ -436,7 +437,8 @@ def test_guidance_params_take_gcas_settings_and_the_subsystem_switch(base_dict):
 
 def test_initial_state_si_rotates_the_body_velocity_with_the_euler_angles(base_dict):
     d = copy.deepcopy(base_dict)
-    d["initial"].update(yaw_deg=90.0, pitch_deg=10.0, vel_body_mps=[200.0, 0.0, 0.0], body_rates_degps=[0.0, 0.0, 3.0])
+    d["initial"].update(start="given", yaw_deg=90.0, pitch_deg=10.0, vel_body_mps=[200.0, 0.0, 0.0],
+                        body_rates_degps=[0.0, 0.0, 3.0])
     s = S.scenario_from_dict(d)
     x = s.initial_state_si()
     # flying east, nose 10° up: v_NED = 200 (0, cos 10°, −sin 10°)
@@ -560,3 +562,46 @@ def test_random_toml_text_gives_a_scenario_or_a_scenario_error(text):
     except S.ScenarioError:
         return
     assert isinstance(s, S.Scenario)
+
+
+# --- gaps found by the fuzz test (tests/test_scenario_fuzz.py) ------------------------------
+
+
+def test_problems_with_the_scenario_table_itself_are_reported_at_top(base_dict):
+    with pytest.raises(S.ScenarioError) as info:
+        S.scenario_from_dict([1, 2])
+    assert info.value.paths == ("<top>",) and "allowed: a table" in str(info.value)
+    d = copy.deepcopy(base_dict)
+    d[7] = 1.0  # a key no TOML file can hold
+    err = _error(d)
+    assert err.paths == ("<top>",) and "unknown field 7" in str(err)
+
+
+def test_flat_bounds_too_narrow_for_a_grid_are_rejected(base_dict):
+    # a span of 5e-324° is positive, but its grid spacing in radians underflows to 0 (heights NaN)
+    d = copy.deepcopy(base_dict)
+    d["terrain"] = {"name": "flat", "flat_bounds_deg": [0.0, 5e-324, 0.0, 5e-324]}
+    for p in [d["initial"]] + d["route"]:
+        p["lat_deg"] = p["lon_deg"] = 0.0
+    err = _error(d)
+    assert err.paths == ("terrain.flat_bounds_deg",) and "each span at least 1e-06°" in str(err)
+    with pytest.raises(ValueError, match="dlat_deg must be non-zero, at least"):
+        terrain.from_numpy(np.zeros((2, 2)), 0.0, 0.0, 1e-320, 1.0)
+
+
+def test_major_step_below_the_minimum_is_rejected(base_dict):
+    d = _set(copy.deepcopy(base_dict), "simulation.major_step_s", 5e-324)
+    err = _error(d)
+    assert err.paths == ("simulation.major_step_s",) and "[0.0001, 0.1] s" in str(err)
+    S.scenario_from_dict(_set(copy.deepcopy(base_dict), "simulation.major_step_s", 1e-4))
+
+
+@pytest.mark.parametrize("rate_hz, ok", [(1.0, True), (4.0, True), (100.0, True), (3.0, False), (5e-324, False),
+                                         (0.3, False)])
+def test_gps_rate_must_divide_the_major_step_rate(base_dict, rate_hz, ok):
+    d = _set(copy.deepcopy(base_dict), "gps", {"mode": "dgps", "rate_hz": rate_hz})
+    if ok:
+        assert S.scenario_from_dict(d).gps.rate_hz == rate_hz
+    else:
+        err = _error(d)
+        assert err.paths == ("gps.rate_hz",) and "divides the major-step rate 100 Hz" in str(err)

@@ -13,10 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import earth, rotations, scenario, sim
+from jaxnav.math import earth, rotations
+from jaxnav import scenario, sim
+from jaxnav.studies.setup import closed_loop_setup
 from jaxnav.nav import imu
 from jaxnav.nav.strapdown import NavState
-from jaxnav.trim import trim_level
+from jaxnav.aircraft.trim import trim_level
 
 MAX_T_S = 130.0  # ≥ 120 s: the first leg (WP1 reached at ≈ 75 s) and the start of the second
 DECIMATE = 10
@@ -25,7 +27,7 @@ T_S = 0.01
 
 @pytest.fixture(scope="module")
 def setup():
-    return sim.setup_from_scenario(scenario.load_example("simple_ins"))
+    return closed_loop_setup(scenario.load_example("simple_ins"))
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +119,7 @@ def test_gyro_bias_gives_attitude_error_integral_of_rotated_bias(setup):
     # Weston 2nd ed. §12.3.3, C_est = (I − [ψ×]) C_true), so ψ(t) ≈ −∫ C_bl(τ) b dτ; the
     # neglected ω_il × ψ term (|ω_il| ≈ 1e-4 rad/s) is ≲ 1.5 % of |ψ| after 130 s (0.8 % seen).
     # The reference integral uses the logged true attitude (trapezoid over the 0.1 s log
-    # spacing, exact start).
+    # spacing; log row 0 is the start, t = 0).
     b = np.array([2e-5, -3e-5, 5e-5])
     perfect = _perfect_imu(setup)
     spec = perfect.init.imu_spec
@@ -129,12 +131,12 @@ def test_gyro_bias_gives_attitude_error_integral_of_rotated_bias(setup):
     log = res.log
     e = np.asarray(log.euler_rad)
     C = np.asarray(jax.vmap(rotations.euler_to_dcm)(e[:, 0], e[:, 1], e[:, 2]))
-    C0 = np.asarray(setup.init.nav.C_bl)
-    Cb = np.concatenate([(C0 @ b)[None], C @ b])
-    t = np.concatenate([[0.0], np.asarray(log.time_s)])
+    Cb = C @ b
+    t = np.asarray(log.time_s)
+    assert t[0] == 0.0
     ref = -np.cumsum(0.5 * (Cb[1:] + Cb[:-1]) * np.diff(t)[:, None], axis=0)
-    psi = np.asarray(log.ins_psi_rad)
-    scale = np.linalg.norm(b) * np.asarray(log.time_s)
+    psi = np.asarray(log.ins_psi_rad)[1:]
+    scale = np.linalg.norm(b) * t[1:]
     assert np.max(np.linalg.norm(psi - ref, axis=1) / scale) < 0.02
     # and the error is of the expected size at the end (not zero, not the hold lag)
     assert 0.5 * scale[-1] < np.linalg.norm(psi[-1]) <= 1.01 * scale[-1]
@@ -196,7 +198,7 @@ def test_vmap_over_256_draws_is_one_jitted_call_and_draw_i_equals_a_single_run(s
     lowered = batch_fn.lower(setup.params, setup.init, key, idx)
     assert lowered.as_text().count("func.func public @main") == 1  # one program for all 256 draws
     batch = lowered.compile()(setup.params, setup.init, key, idx)
-    assert batch.log.alt_m.shape == (VMAP_DRAWS, n)
+    assert batch.log.alt_m.shape == (VMAP_DRAWS, n + 1)  # row 0: t = 0
     assert not np.any(np.asarray(batch.health.nonfinite)) and not np.any(np.asarray(batch.health.crashed))
     for i in (0, 1, 137, VMAP_DRAWS - 1):
         single = sim.run(setup, max_time_s=VMAP_T_S, decimate=DECIMATE, key=key, draw_index=i)
@@ -235,5 +237,7 @@ def test_bad_static_inputs_raise_value_errors(setup):
     with pytest.raises(ValueError, match="baro_spec"):  # baro aiding without a barometer specification
         cfg = dataclasses.replace(setup.config, baro_aiding=True)
         sim.run(setup._replace(config=cfg, init=setup.init._replace(baro_spec=None)), max_time_s=0.1)
-    with pytest.raises(ValueError, match="scenario_or_parts"):
+    with pytest.raises(ValueError, match=r"run: setup must be a jaxnav\.sim\.SimSetup, got str .*load the scenario first"):
         sim.run("simple_ins", max_time_s=1.0)
+    with pytest.raises(ValueError, match=r"got Scenario .*jaxnav\.studies\.setup\.run_scenario"):
+        sim.run(scenario.load_example("simple_ins"), max_time_s=1.0)

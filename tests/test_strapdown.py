@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import earth, rotations
+from jaxnav.math import earth, rotations
 from jaxnav.nav import sensors
 from jaxnav.nav import strapdown as sd
 

@@ -1,15 +1,16 @@
-"""Tests of jaxnav.terrain: bilinear ground height (thesis (5.4)), slope, types, data, loaders."""
+"""Tests of jaxnav.math.terrain: bilinear ground height (thesis (5.4)), slope, types, data, loaders."""
 
 import dataclasses
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.interpolate import RegularGridInterpolator
 
-from jaxnav import earth
-from jaxnav import terrain as T
+from jaxnav.math import earth
+from jaxnav.math import terrain as T
 
 # Jitted, vmapped lookups reused by every test (the grid is an argument, so one
 # compilation per grid shape).
@@ -130,7 +131,11 @@ def test_vmap_equals_a_loop_of_single_calls(vancouver):
     la, lo = _random_points(vancouver, 12, seed=5, margin=-3.0)  # some points off the map
     batched = [np.asarray(f(vancouver, la, lo)) for f in (_height, _ttype, _inside)]
     for k in range(la.size):
-        single = (T.height_m, T.terrain_type_at, T.inside)
+        single = (
+            lambda g, a, b: T.height_m(g, a, b, off_grid="clamp"),  # eager points off the map would raise
+            lambda g, a, b: T.terrain_type_at(g, a, b, off_grid="clamp"),
+            T.inside,
+        )
         for b, f in zip(batched, single):
             # equal up to rounding (jit may fuse multiply-adds differently from eager code)
             np.testing.assert_allclose(np.asarray(f(vancouver, la[k], lo[k])), b[k], rtol=1e-13, atol=1e-12)
@@ -155,16 +160,94 @@ def test_points_off_the_map_are_clamped_to_the_edge_and_flagged(jacksboro):
     lon_mid = 0.5 * (west + east)
     off = math.radians(0.05)
     h_edge = float(T.height_m(jacksboro, north, lon_mid))
-    assert float(T.height_m(jacksboro, north + off, lon_mid)) == pytest.approx(h_edge, abs=1e-9)
+    assert float(T.height_m(jacksboro, north + off, lon_mid, off_grid="clamp")) == pytest.approx(h_edge, abs=1e-9)
+    # a traced point off the map is clamped whatever off_grid says (it cannot be inspected)
+    assert float(jax.jit(T.height_m)(jacksboro, north + off, lon_mid)) == pytest.approx(h_edge, abs=1e-9)
     assert bool(T.inside(jacksboro, north, lon_mid))
     assert not bool(T.inside(jacksboro, north + off, lon_mid))
     assert not bool(T.inside(jacksboro, south - 1e-9, lon_mid))
     assert not bool(T.inside(jacksboro, 0.5 * (south + north), east + 1e-9))
     g_lat, _ = jax.grad(T.height_m, argnums=(1, 2))(jacksboro, north + off, lon_mid)
     assert float(g_lat) == 0.0
-    assert float(T.slope(jacksboro, north + off, lon_mid).north_m_per_m) == 0.0
+    assert float(T.slope(jacksboro, north + off, lon_mid, off_grid="clamp").north_m_per_m) == 0.0
     # nearest-node type at the far corner is the corner node's type
-    assert int(T.terrain_type_at(jacksboro, south - off, west - off)) == int(jacksboro.terrain_type[0, 0])
+    corner = T.terrain_type_at(jacksboro, south - off, west - off, off_grid="clamp")
+    assert int(corner) == int(jacksboro.terrain_type[0, 0])
+
+
+# --- boundary checks on concrete arguments ----------------------------------------------
+
+
+@pytest.mark.parametrize("lookup", [T.height_m, T.slope, T.terrain_type_at])
+def test_a_concrete_point_off_the_map_raises_naming_the_point_and_the_bounds(jacksboro, lookup):
+    south, north, west, east = T.bounds_deg(jacksboro)
+    lat_deg, lon_deg = north + 0.05, 0.5 * (west + east)
+    with pytest.raises(ValueError) as info:
+        lookup(jacksboro, math.radians(lat_deg), math.radians(lon_deg))
+    msg = str(info.value)
+    assert lookup.__name__ in msg and "off the terrain grid 'jacksboro'" in msg
+    assert f"{lat_deg:.6f}°" in msg and f"{lon_deg:.6f}°" in msg
+    assert f"{south:.6f}…{north:.6f} °N" in msg and f"{west:.6f}…{east:.6f} °E" in msg
+    # a batch with one point off the map raises too; the same batch on the map passes
+    la = np.radians([south + 0.01, lat_deg])
+    lo = np.radians([lon_deg, lon_deg])
+    with pytest.raises(ValueError, match="off the terrain grid"):
+        lookup(jacksboro, la, lo)
+
+
+def test_every_point_that_inside_accepts_passes_the_concrete_check(jacksboro):
+    # the edges themselves (computed as inside() computes them) and random interior points
+    n, m = jacksboro.shape
+    lat_n = jacksboro.lat0_rad + float(n - 1) * jacksboro.dlat_rad
+    lon_e = jacksboro.lon0_rad + float(m - 1) * jacksboro.dlon_rad
+    corners_la = jnp.stack([jacksboro.lat0_rad, lat_n, jacksboro.lat0_rad, lat_n])
+    corners_lo = jnp.stack([jacksboro.lon0_rad, jacksboro.lon0_rad, lon_e, lon_e])
+    assert bool(jnp.all(T.inside(jacksboro, corners_la, corners_lo)))
+    h = T.height_m(jacksboro, corners_la, corners_lo)
+    e = np.asarray(jacksboro.elevation_m)
+    # the corner nodes, to rounding (the far edges are lat0 + (n − 1)·dlat, not the stored node latitudes)
+    np.testing.assert_allclose(np.asarray(h), [e[0, 0], e[-1, 0], e[0, -1], e[-1, -1]], rtol=0.0, atol=1e-9)
+    la, lo = _random_points(jacksboro, 50, seed=11)
+    np.testing.assert_allclose(np.asarray(T.height_m(jacksboro, la, lo)), np.asarray(_height(jacksboro, la, lo)),
+                               rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.parametrize("lookup", [T.height_m, T.slope, T.terrain_type_at, T.inside])
+@pytest.mark.parametrize(
+    "lat, lon, match",
+    [
+        (36.3, math.radians(-84.2), r"lat_rad = 36.3 is outside \[-pi/2, pi/2\]: angles are in radians; did you pass degrees\?"),
+        (math.radians(36.3), -84.2, r"lon_rad = -84.2 is outside \[-2 pi, 2 pi\]: angles are in radians; did you pass degrees\?"),
+        (float("nan"), math.radians(-84.2), "lat_rad must be finite"),
+        (math.radians(36.3), float("inf"), "lon_rad must be finite"),
+    ],
+)
+def test_concrete_coordinates_must_be_finite_radians(jacksboro, lookup, lat, lon, match):
+    with pytest.raises(ValueError, match=match):
+        lookup(jacksboro, lat, lon)
+    if lookup is not T.inside:
+        with pytest.raises(ValueError, match=match):
+            lookup(jacksboro, lat, lon, off_grid="clamp")
+
+
+def test_traced_coordinates_are_not_checked_and_give_the_eager_numbers(jacksboro):
+    la, lo = _random_points(jacksboro, 20, seed=5)
+    eager = [np.asarray(T.height_m(jacksboro, a, b)) for a, b in zip(la, lo)]
+    # equal up to rounding (jit may fuse multiply-adds differently from eager code)
+    np.testing.assert_allclose(np.asarray(_height(jacksboro, la, lo)), eager, rtol=1e-13, atol=1e-12)
+    # degrees and NaN inside jit raise nothing (the value is not known when tracing)
+    out = jax.jit(T.height_m)(jacksboro, jnp.asarray([36.3, np.nan]), jnp.asarray([-84.2, -84.2]))
+    assert out.shape == (2,)
+    # under vmap/grad, too
+    jax.grad(T.height_m, argnums=1)(jacksboro, math.radians(37.0), math.radians(-84.2))
+
+
+def test_lookup_options_and_grid_type_are_checked(jacksboro):
+    la, lo = T.grid_center_rad(jacksboro)
+    with pytest.raises(ValueError, match=r"off_grid must be one of \('raise', 'clamp'\); got 'wrap'"):
+        T.height_m(jacksboro, la, lo, off_grid="wrap")
+    with pytest.raises(ValueError, match="grid must be a jaxnav.math.terrain.TerrainGrid; got dict"):
+        T.height_m({"elevation_m": 0.0}, la, lo)
 
 
 def test_flat_terrain_is_flat_everywhere():

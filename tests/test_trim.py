@@ -1,4 +1,4 @@
-"""Tests of jaxnav.trim (and the flat-earth wrapper it trims).
+"""Tests of jaxnav.aircraft.trim (and the flat-earth wrapper it trims).
 
 Published values used:
 * Stevens, Lewis & Johnson, *Aircraft Control and Simulation*, 3rd ed. 2015,
@@ -26,9 +26,9 @@ from jaxnav.aircraft.flat_earth import (
     flat_earth_state,
     vel_b_from_airspeed,
 )
-from jaxnav import rotations
-from jaxnav.integrate import RK4, solve
-from jaxnav.trim import (
+from jaxnav.math import rotations
+from jaxnav.math.integrate import RK4, solve
+from jaxnav.aircraft.trim import (
     coordinated_turn_roll_rad,
     rate_of_climb_pitch_rad,
     trim_core,

@@ -5,11 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav import tuning
+from jaxnav.studies import tuning
 from jaxnav.estimation import ins_gps as ig
 from jaxnav.nav import baro, imu
 from jaxnav.nav import trajectory as tj
-from jaxnav.nav.ins_montecarlo import InsDrawSpec
+from jaxnav.nav.ins_draw import InsDrawSpec
 
 DT_IMU = 0.05
 PER_EPOCH = 20
@@ -295,3 +295,35 @@ def test_error_budget_equals_common_random_number_differences(short, corrected):
         assert jac["gps_noise"] == 0.0  # the free INS does not see the GPS
     with pytest.raises(ValueError, match="groups"):
         tuning.error_budget(short, spec, noise, key, 8, PER_EPOCH, groups=("magnetometer",))
+
+
+def test_budget_groups_are_the_table_fields_with_a_budget_and_scale_only_their_std():
+    # the groups and paths jaxnav has always offered
+    assert tuning.BUDGET_GROUPS == {
+        "accel_bias": ("ins", "imu", "accel_bias_mps2"),
+        "gyro_bias": ("ins", "imu", "gyro_bias_radps"),
+        "accel_scale_factor": ("ins", "imu", "accel_scale_factor"),
+        "gyro_scale_factor": ("ins", "imu", "gyro_scale_factor"),
+        "accel_noise": ("ins", "imu", "accel_noise_density_mps2_rthz"),
+        "gyro_noise": ("ins", "imu", "gyro_noise_density_radps_rthz"),
+        "initial_position": ("ins", "pos_std_ned_m"),
+        "initial_velocity": ("ins", "vel_std_ned_mps"),
+        "initial_attitude": ("ins", "att_std_rad"),
+        "gps_noise": ("gps_sigma_ned_m",),
+        "baro_bias": ("baro", "alt_bias_m"),
+    }
+    sensor = {f.budget for f in imu.IMU_ERROR_FIELDS + baro.BARO_ERROR_FIELDS if f.budget}
+    assert sensor == set(tuning.BUDGET_GROUPS) - {"initial_position", "initial_velocity", "initial_attitude", "gps_noise"}
+    spec = _spec()
+    groups = tuple(tuning.BUDGET_GROUPS)
+    for j, g in enumerate(groups):
+        lam = np.ones(len(groups))
+        lam[j] = 3.0
+        scaled = tuning._scaled_spec(spec, jnp.asarray(lam), groups)
+        changed = [p for p, a, b in zip(jax.tree_util.tree_flatten_with_path(spec)[0], jax.tree.leaves(spec),
+                                        jax.tree.leaves(scaled)) if not np.array_equal(np.asarray(a), np.asarray(b))]
+        names = [jax.tree_util.keystr(p[0]) for p in changed]
+        assert len(names) == 1, (g, names)
+        path = tuning.BUDGET_GROUPS[g]
+        assert all(f".{part}" in names[0] for part in path), (g, names)
+        assert not names[0].endswith(".mean"), (g, names)

@@ -9,7 +9,7 @@ Everything public there is re-exported here.
 
 :mod:`jaxnav.aircraft.flat_earth` — the F-16 on a flat, non-rotating earth
 (Euler angles and NED position added to the aircraft state) for open-loop
-studies, trim (:mod:`jaxnav.trim`) and linearisation (:mod:`jaxnav.linearize`);
+studies, trim (:mod:`jaxnav.aircraft.trim`) and linearisation (:mod:`jaxnav.aircraft.linearize`);
 the navigation-grade earth is in :mod:`jaxnav.nav`.
 """
 

@@ -1,15 +1,15 @@
 """F-16 air data and aerodynamic coefficient build-up (Stevens & Lewis App. A.6, A.8).
 
-Every table is read with :mod:`jaxnav.interp` using ``edge="extrapolate"`` on
+Every table is read with :mod:`jaxnav.math.interp` using ``edge="extrapolate"`` on
 every axis: the book's Fortran table routines clamp the *segment index* (for
 alpha to [−1, 8] of the −2 … 9 index range, for elevator to [−1, 1], for
 |beta| to [1, 5], for beta to [−2, 2]) and then interpolate with the unclamped
 fraction, which is a linear extrapolation from the end segment — exactly
-:func:`jaxnav.interp.interp1d`/``interp2d`` with ``edge="extrapolate"``
+:func:`jaxnav.math.interp.interp1d`/``interp2d`` with ``edge="extrapolate"``
 (see the data file's ``conventions.interpolation`` note). Inside the tables
 both are the same piecewise-linear interpolation.
 
-The lookups share their axes: one :func:`jaxnav.interp.segment` search per
+The lookups share their axes: one :func:`jaxnav.math.interp.segment` search per
 axis (α, δe, β, |β|) and one slice per group of stacked tables. That is the
 same arithmetic as ``interp1d``/``interp2d`` table by table, with four
 segment searches instead of twenty-two and four gathers instead of
@@ -23,8 +23,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxnav import atmosphere as _atm
-from jaxnav.interp import segment
+from jaxnav.math import atmosphere as _atm
+from jaxnav.math.interp import segment
 
 __all__ = ["AirData", "F16AeroCoefficients", "aero_coefficients", "air_data"]
 
@@ -72,7 +72,7 @@ def _bilinear(seg_x, tables, seg_y) -> jax.Array:
 
     One (m, 2, 2) slice of the stacked tables at the segments (i, t) and
     (j, u), then (1−u)((1−t) f00 + t f10) + u((1−t) f01 + t f11) as
-    :func:`jaxnav.interp.interp2d`.
+    :func:`jaxnav.math.interp.interp2d`.
     """
     (i, t), (j, u) = seg_x, seg_y
     zero = jnp.zeros((), jnp.int32)
@@ -91,8 +91,8 @@ def air_data(airspeed_mps, alt_m, params, atmosphere: str = "adc") -> AirData:
         M = V_T / a;  q̄ = ½ ρ V_T²
 
     ``atmosphere="us1976"`` takes ρ and a from the U.S. Standard Atmosphere
-    1976 (:func:`jaxnav.atmosphere.density_kgpm3`,
-    :func:`jaxnav.atmosphere.speed_of_sound_mps`).
+    1976 (:func:`jaxnav.math.atmosphere.density_kgpm3`,
+    :func:`jaxnav.math.atmosphere.speed_of_sound_mps`).
 
     Args:
         airspeed_mps: () true airspeed V_T [m/s].

@@ -17,7 +17,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxnav.interp import segment
+from jaxnav.math.interp import segment
 
 __all__ = [
     "engine_command_pct",

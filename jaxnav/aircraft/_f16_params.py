@@ -254,7 +254,7 @@ class F16Config:
     Attributes:
         atmosphere: "adc" (default) — the source's own air-data routine (App.
             A.6), which the published check values need; "us1976" — the U.S.
-            Standard Atmosphere 1976 of :mod:`jaxnav.atmosphere`.
+            Standard Atmosphere 1976 of :mod:`jaxnav.math.atmosphere`.
         aero: include aerodynamic forces and moments (default True).
         thrust: include engine thrust (default True). The power-lag state is
             integrated either way; the engine's angular momentum h_x stays in

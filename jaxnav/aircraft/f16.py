@@ -53,7 +53,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxnav import rotations as _rot
+from jaxnav.math import rotations as _rot
 from jaxnav.aircraft import _f16_data as _data
 from jaxnav.aircraft._f16_aero import AirData, F16AeroCoefficients, aero_coefficients, air_data
 from jaxnav.aircraft._f16_engine import (

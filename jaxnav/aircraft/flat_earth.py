@@ -36,7 +36,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxnav import rotations as _rot
+from jaxnav.math import rotations as _rot
 from jaxnav.aircraft.f16 import (
     STANDARD_GRAVITY_MPS2,
     F16Config,

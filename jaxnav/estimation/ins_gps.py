@@ -65,7 +65,7 @@ cos l), h = ĥ + δp̂_D, v = v̂ − δv̂, C_bl = orth((I + [ψ̂×]) Ĉ_bl)
 Two numerically different but algebraically equal filters run the model:
 ``form="sqrt"`` uses the QR array algorithms of :mod:`jaxnav.estimation.srkf`
 (the thesis' choice), ``form="covariance"`` the Joseph-form covariance filter
-(cheaper under ``jax.grad``; the tuning in :mod:`jaxnav.tuning` uses it).
+(cheaper under ``jax.grad``; the tuning in :mod:`jaxnav.studies.tuning` uses it).
 
 References: Titterton & Weston, *Strapdown Inertial Navigation Technology*,
 2nd ed., §12.3 (error model) and §13.2 (INS/GNSS integration, open-loop
@@ -84,12 +84,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxnav import streams
 from jaxnav.estimation import srkf
 from jaxnav.nav import baro as baro_mod
 from jaxnav.nav import error_model, gps, imu
-from jaxnav.nav.ins_montecarlo import KEY_IMU_ERRORS, KEY_IMU_NOISE, KEY_INITIAL_NAV, InsDrawSpec, draw_initial_nav
+from jaxnav.nav.ins_draw import InsDrawSpec, draw_initial_nav
 from jaxnav.nav.strapdown import NavState, _ins_field, nav_errors, renormalize, strapdown_step
 from jaxnav.nav.trajectory import Trajectory
+from jaxnav._config import f64 as _f64
 
 __all__ = [
     "N_STATES",
@@ -111,9 +113,6 @@ __all__ = [
     "FusionResult",
     "FilterModels",
     "precompute_models",
-    "KEY_BARO_ERRORS",
-    "KEY_BARO_NOISE",
-    "KEY_GPS_NOISE",
     "error_dynamics_22",
     "discretize_22",
     "measurement_matrix",
@@ -152,18 +151,8 @@ STATE_NAMES = (
 )
 """Name (with unit) of each of the 22 states."""
 
-KEY_BARO_ERRORS = 3
-"""Sub-key id (fold_in of the draw key) of the barometer constants (0–2 are those of :mod:`jaxnav.nav.ins_montecarlo`)."""
-KEY_BARO_NOISE = 4
-"""Sub-key id of the barometer white noise."""
-KEY_GPS_NOISE = 5
-"""Sub-key id of the DGPS white noise (then ``fold_in(·, k)`` per epoch k)."""
 
 _F = jnp.float64
-
-
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=_F)
 
 
 # ---------------------------------------------------------------------------
@@ -172,7 +161,7 @@ def _f64(x) -> jax.Array:
 
 
 class FilterNoise(NamedTuple):
-    """The filter's noise parameters (what :mod:`jaxnav.tuning` adjusts). All standard deviations or densities, > 0 or ≥ 0.
+    """The filter's noise parameters (what :mod:`jaxnav.studies.tuning` adjusts). All standard deviations or densities, > 0 or ≥ 0.
 
     Attributes:
         accel_noise_mps2_rthz: (3,) accelerometer white-noise density N_a [m/s²/√Hz].
@@ -228,7 +217,7 @@ class FusionSpec(NamedTuple):
     """What is simulated in one INS/DGPS draw (truth side of the fusion scenario).
 
     Attributes:
-        ins: :class:`jaxnav.nav.ins_montecarlo.InsDrawSpec` — the IMU errors
+        ins: :class:`jaxnav.nav.ins_draw.InsDrawSpec` — the IMU errors
             and the initial INS error stds.
         baro: :class:`jaxnav.nav.baro.BaroErrorSpec`.
         gps_sigma_ned_m: (3,) DGPS white position-noise σ per NED axis [m]
@@ -375,7 +364,7 @@ def check_common_mask(where: str, mask) -> None:
     """Raise if the draws' measurement masks (D, N, 4) differ (a common-model filter needs one mask).
 
     Does nothing when ``mask`` is a tracer (under ``jit`` the caller must check
-    on the host, as :func:`jaxnav.tuning.tune` does).
+    on the host, as :func:`jaxnav.studies.tuning.tune` does).
     """
     try:
         m = np.asarray(mask)
@@ -560,11 +549,12 @@ def simulate_fusion_draw(draw_index, master_key, trajectory: Trajectory, spec: F
                          solver=None) -> FusionData:
     """One draw of the INS/DGPS scenario: free INS, DGPS fixes and barometer along a truth trajectory.
 
-    Keys: the draw key ``fold_in(master, i)`` gives the IMU constants, the IMU
-    noise and the initial INS error exactly as
-    :func:`jaxnav.nav.ins_montecarlo.run_ins_draws` (sub-keys 0, 1, 2 — the
-    same INS errors for the same key), the barometer constants (3), the
-    barometer noise (4) and the DGPS noise (5, then ``fold_in(·, k)``).
+    Keys: :func:`jaxnav.streams.fan_out` of (master, i) gives the IMU
+    constants, the IMU noise and the initial INS error exactly as
+    :func:`jaxnav.studies.ins_draws.run_ins_draws` (the same INS errors for
+    the same key), the barometer constants, the barometer noise and the DGPS
+    noise (then ``fold_in(·, k)`` per epoch k), each on its named stream
+    ``streams.DRAW_*`` (``docs/architecture.md``, "Random streams").
 
     The INS runs at the trajectory's sample time (one solver step per IMU
     sample, :func:`jaxnav.nav.strapdown.strapdown_step`); every
@@ -581,25 +571,25 @@ def simulate_fusion_draw(draw_index, master_key, trajectory: Trajectory, spec: F
         trajectory: :class:`jaxnav.nav.trajectory.Trajectory` (truth and ideal IMU samples).
         spec: :class:`FusionSpec`.
         samples_per_epoch: static int, IMU samples per filter epoch (T = samples_per_epoch · dt).
-        solver: strapdown solver (default :class:`jaxnav.integrate.RK4`).
+        solver: strapdown solver (default :class:`jaxnav.math.integrate.RK4`).
 
     Returns:
         :class:`FusionData`.
     """
-    from jaxnav.integrate import RK4
+    from jaxnav.math.integrate import RK4
 
     solver = RK4() if solver is None else solver
     m = samples_per_epoch
     n_epochs = _check_epoch("simulate_fusion_draw", trajectory, m)
-    key = jax.random.fold_in(master_key, draw_index)
-    errors = imu.draw_imu_errors(jax.random.fold_in(key, KEY_IMU_ERRORS), spec.ins.imu)
-    noise_key = jax.random.fold_in(key, KEY_IMU_NOISE)
+    keys = streams.fan_out(master_key, draw_index)
+    errors = imu.draw_imu_errors(keys.imu_errors, spec.ins.imu)
+    noise_key = keys.imu_noise
     gm0 = imu.init_imu_noise_state(errors, noise_key)
     truth0 = jax.tree_util.tree_map(lambda a: a[0], trajectory.nav)
-    nav0 = draw_initial_nav(truth0, spec.ins, jax.random.fold_in(key, KEY_INITIAL_NAV))
-    baro_err = baro_mod.draw_baro_errors(jax.random.fold_in(key, KEY_BARO_ERRORS), spec.baro)
-    baro_key = jax.random.fold_in(key, KEY_BARO_NOISE)
-    gps_key = jax.random.fold_in(key, KEY_GPS_NOISE)
+    nav0 = draw_initial_nav(truth0, spec.ins, keys.initial_nav)
+    baro_err = baro_mod.draw_baro_errors(keys.baro_errors, spec.baro)
+    baro_key = keys.baro_noise
+    gps_key = keys.gps_noise
     gps_params = gps.DgpsParams(_f64(spec.gps_sigma_ned_m))
     dt = trajectory.t_s[1] - trajectory.t_s[0]
     st0 = solver.init(_ins_field, jnp.zeros((), _F), nav0, (trajectory.f_b_mps2[0], trajectory.omega_ib_b_radps[0]))
@@ -738,7 +728,7 @@ def _cov_update(x, P, z, H, R_sqrt, joseph=True):
 def precompute_models(data: FusionData) -> FilterModels:
     """Φ_k and the unit-PSD Q_d square roots of one draw (they depend on the INS only, not on the noise parameters).
 
-    Computing them once lets a tuning loop (:mod:`jaxnav.tuning`) run only
+    Computing them once lets a tuning loop (:mod:`jaxnav.studies.tuning`) run only
     the covariance recursion at each iteration; ``run_ins_gps_filter(...,
     models=precompute_models(data))`` equals the run without them.
 
@@ -906,12 +896,12 @@ def run_common_model_filter(data: FusionData, noise: FilterNoise, models: Filter
     :func:`run_ins_gps_filter`).
 
     What it is for: the D-fold Riccati recursion dominates the cost of
-    tuning the noise parameters (:mod:`jaxnav.tuning`, ``linearisation="common"``);
+    tuning the noise parameters (:mod:`jaxnav.studies.tuning`, ``linearisation="common"``);
     with common models one value-and-gradient costs about one draw's
     recursion plus D small matrix products per epoch. It is an
     approximation of the per-draw filters — equal to them when the draws
     have the same models — so a tuned result should be judged with the
-    per-draw filter (as :func:`jaxnav.tuning.corrected_rms` does).
+    per-draw filter (as :func:`jaxnav.studies.tuning.corrected_rms` does).
 
     Args:
         data: :class:`FusionData` with a leading draw axis on every field but
@@ -923,7 +913,7 @@ def run_common_model_filter(data: FusionData, noise: FilterNoise, models: Filter
         reference: the common models: None (default) for the mean of
             ``models`` over the draws, an int for that draw's models, or a
             :class:`FilterModels` without draw axis (e.g. a mean computed once;
-            :func:`jaxnav.tuning.prepare` stores one).
+            :func:`jaxnav.studies.tuning.prepare` stores one).
         checkpoint_every: None or a static int dividing N: the scan in blocks
             rematerialised under ``jax.grad`` (as in :func:`run_ins_gps_filter`).
 
@@ -1038,100 +1028,3 @@ def chi2_bounds(dof_total: float, n_runs: int, confidence: float = 0.95) -> tupl
         return k * (1.0 - 2.0 / (9.0 * k) + zz * math.sqrt(2.0 / (9.0 * k))) ** 3
 
     return q(-z) / n_runs, q(z) / n_runs
-
-
-# ---------------------------------------------------------------------------
-# the thesis' Example 4 from a scenario
-# ---------------------------------------------------------------------------
-
-
-class FusionSetup(NamedTuple):
-    """Everything a fusion study needs, from a scenario (:func:`setup_from_scenario`).
-
-    Attributes:
-        trajectory: truth :class:`~jaxnav.nav.trajectory.Trajectory` (``nav``,
-            ``f_b_mps2``, ``omega_ib_b_radps``, ``t_s``; other fields None).
-        spec: :class:`FusionSpec` (truth side).
-        noise: :class:`FilterNoise` matching ``spec`` (:func:`true_noise`).
-        samples_per_epoch: IMU samples per filter epoch (1 / (rate · T)).
-    """
-
-    trajectory: Trajectory
-    spec: FusionSpec
-    noise: FilterNoise
-    samples_per_epoch: int
-
-
-def setup_from_scenario(scenario, *, max_time_s: float | None = None) -> FusionSetup:
-    """The INS/DGPS fusion study of a scenario (thesis App. B §6.4, Example_4).
-
-    The scenario's aircraft is flown once in closed loop (:func:`jaxnav.sim.run`,
-    every major step logged): sensor errors do not act on the true INS that
-    the autopilot flies on, so the truth is the same for every draw. Its
-    true navigation states (position, NED velocity, C_bl of the logged
-    Euler angles) give the error-free held IMU samples that reproduce them
-    (:func:`jaxnav.sim.ideal_held_sample`), and the draws of
-    :func:`simulate_fusion_draws` run the external INS with the scenario's
-    IMU errors (:meth:`jaxnav.scenario.Scenario.imu_spec`), initial INS
-    errors, barometer and DGPS along it. DGPS σ: :data:`jaxnav.nav.gps.DGPS_SIGMA_NED_M`.
-
-    Args:
-        scenario: a :class:`jaxnav.scenario.Scenario` with a ``[gps]`` section
-            of mode ``"dgps"``.
-        max_time_s: flight length [s] (default the scenario's
-            ``simulation.max_time_s``); a whole number of GPS intervals.
-
-    Returns:
-        :class:`FusionSetup`.
-
-    Raises:
-        ValueError: without a DGPS receiver, with a GPS interval that is not a
-            whole number of major steps, or if the flight crashes or leaves the map.
-    """
-    from jaxnav import rotations, sim
-
-    g = getattr(scenario, "gps", None)
-    if g is None or g.mode != "dgps":
-        raise ValueError(
-            f"setup_from_scenario: the scenario needs a [gps] section with mode = 'dgps' for the 22-state "
-            f"INS/DGPS filter (Selective Availability is not among its states); got {None if g is None else g.mode!r}"
-        )
-    setup = sim.setup_from_scenario(scenario)
-    T = float(setup.config.dt_s)
-    m = round(1.0 / (g.rate_hz * T))
-    if m < 1 or abs(m * T * g.rate_hz - 1.0) > 1e-9:
-        raise ValueError(
-            f"setup_from_scenario: gps.rate_hz = {g.rate_hz} Hz must divide the major step rate {1.0 / T:g} Hz"
-        )
-    t_end = float(scenario.simulation.max_time_s if max_time_s is None else max_time_s)
-    n_epochs = int(math.floor(t_end / (m * T) + 1e-9))
-    if n_epochs < 2:
-        raise ValueError(f"setup_from_scenario: max_time_s = {t_end} s gives fewer than 2 GPS epochs")
-    res = sim.run(setup, max_time_s=n_epochs * m * T, decimate=1)
-    h = res.health
-    if bool(h.crashed) or not bool(np.all(np.asarray(res.log.active))):
-        raise ValueError(
-            f"setup_from_scenario: the truth flight of '{scenario.name}' stopped before {n_epochs * m * T:g} s "
-            f"(crashed={bool(h.crashed)}, route finished={bool(h.finished)}, non-finite={bool(h.nonfinite)}); "
-            f"shorten max_time_s or lengthen the route"
-        )
-    log = res.log
-    C = jax.vmap(lambda e: rotations.euler_to_dcm(e[0], e[1], e[2]))(log.euler_rad)
-    nav0 = setup.init.nav
-    navs = NavState(
-        jnp.concatenate([nav0.lat_rad[None], log.lat_rad]),
-        jnp.concatenate([nav0.lon_rad[None], log.lon_rad]),
-        jnp.concatenate([nav0.alt_m[None], log.alt_m]),
-        jnp.concatenate([nav0.vel_ned_mps[None], log.vel_ned_mps]),
-        jnp.concatenate([nav0.C_bl[None], C]),
-    )
-    first = jax.tree_util.tree_map(lambda a: a[:-1], navs)
-    second = jax.tree_util.tree_map(lambda a: a[1:], navs)
-    f_b, w_ib = jax.jit(jax.vmap(sim.ideal_held_sample, in_axes=(0, 0, None)))(first, second, T)
-    t = jnp.arange(navs.alt_m.shape[0], dtype=_F) * T
-    traj = Trajectory(t, navs, None, None, None, None, None, f_b, w_ib, None, None)
-    spec = FusionSpec(scenario.ins_draw_spec(), scenario.baro_spec(), _f64(gps.DGPS_SIGMA_NED_M))
-    for name in ("accel_bias_mps2", "gyro_bias_radps", "accel_scale_factor", "gyro_scale_factor"):
-        if np.any(np.asarray(getattr(spec.ins.imu, name).mean) != 0.0):
-            raise ValueError(f"setup_from_scenario: sensors.imu {name} mean must be zero (the filter starts at x̂ = 0)")
-    return FusionSetup(traj, spec, true_noise(spec), m)

@@ -38,7 +38,7 @@ velocity. The position rows come from differentiating the metre definition
 above (the R_N' terms cancel; the R_E' term stays in ρ).
 
 Gravity: δg = (∂g/∂l) δl + (∂g/∂h) δh. In the full model the partials are
-those of jaxnav's gravity (:func:`jaxnav.earth.gravity_ned_mps2`, taken with
+those of jaxnav's gravity (:func:`jaxnav.math.earth.gravity_ned_mps2`, taken with
 ``jax.jacfwd``: that is the model of gravity the INS uses, not part of the
 mechanisation being linearised). The vertical term is the gravity gradient
 ∂g_D/∂h ≈ −2g/R: it gives δv̇_D ≈ +(2g/R) δp_D, the unstable vertical channel
@@ -68,7 +68,7 @@ IEEE Trans. Automatic Control 23(3), 1978):
 
 Example:
     >>> import jax.numpy as jnp
-    >>> from jaxnav import earth
+    >>> from jaxnav.math import earth
     >>> from jaxnav.nav.strapdown import nav_from_euler
     >>> nav = nav_from_euler(0.0, 0.0, 0.0, jnp.zeros(3), 0.0, 0.0, 0.0)
     >>> F, G = error_dynamics_published(nav, -earth.gravity_ned_mps2(0.0, 0.0), earth.earth_rate_ned_radps(0.0))
@@ -83,8 +83,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import expm
 
-from jaxnav import earth
-from jaxnav.rotations import skew
+from jaxnav.math import earth
+from jaxnav.math.rotations import skew
 from jaxnav.nav.strapdown import NavState, nav_errors, strapdown_derivative
 from jaxnav.nav.strapdown import _check_nav, _check_shape, _f64  # shared argument checks
 

@@ -29,7 +29,7 @@ constellation, not the one of the late 1990s; for SA-era studies only its
 geometry is used and the SA / DGPS errors are applied on top.
 
 Conventions: times are GPS seconds of week [s]; positions are ECEF (WGS-84)
-[m]; the local frame at the receiver is NED (:func:`jaxnav.earth.C_en`),
+[m]; the local frame at the receiver is NED (:func:`jaxnav.math.earth.C_en`),
 elevation is positive above the local horizontal, azimuth is measured from
 north towards east in [0, 2π). All functions are pure and free of
 data-dependent Python branching, so they go through ``jit`` and ``vmap``
@@ -37,7 +37,7 @@ data-dependent Python branching, so they go through ``jit`` and ``vmap``
 
 Example:
     >>> import jax.numpy as jnp
-    >>> from jaxnav import earth
+    >>> from jaxnav.math import earth
     >>> from jaxnav.nav import gps
     >>> alm = gps.default_almanac()
     >>> int(alm.prn.shape[0])
@@ -66,7 +66,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import earth
+from jaxnav.math import earth
+from jaxnav._concrete import concrete
+from jaxnav._config import f64 as _f64
 
 __all__ = [
     "MU_M3PS2",
@@ -98,7 +100,7 @@ MU_M3PS2 = 3.986005e14
 """WGS-84 value of the earth's gravitational constant for GPS users μ [m³/s²] (IS-GPS-200 Table 20-IV).
 
 This is the value the control segment fits the broadcast orbits with; it
-differs from :data:`jaxnav.earth.GM_M3PS2` (3.986004418e14) on purpose.
+differs from :data:`jaxnav.math.earth.GM_M3PS2` (3.986004418e14) on purpose.
 """
 OMEGA_E_DOT_RADPS = 7.2921151467e-5
 """WGS-84 earth rotation rate Ω̇_e used by the GPS user algorithm [rad/s] (IS-GPS-200 Table 20-IV)."""
@@ -328,10 +330,6 @@ def default_almanac() -> Almanac:
 # --- helpers ------------------------------------------------------------------
 
 
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.float64)
-
-
 def _scalar(name: str, x) -> jax.Array:
     if np.shape(x) != ():
         raise ValueError(f"{name} must be a scalar; got shape {np.shape(x)}")
@@ -345,12 +343,7 @@ def _vector3(name: str, x) -> jax.Array:
     return _f64(x)
 
 
-def _concrete(x):
-    """``x`` as a NumPy array when it is concrete, ``None`` when it is traced."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
+_concrete = concrete  # one check for "is this value known now" (jaxnav._concrete)
 
 
 def _check_positive(name: str, x, *, allow_zero: bool = False) -> None:
@@ -487,7 +480,7 @@ def look_angles(receiver_ecef_m, lat_rad, lon_rad, sat_ecef_m) -> LookAngles:
     (the local-level construction of Groves, *Principles of GNSS, Inertial,
     and Multisensor Integrated Navigation Systems*, 2nd ed., §2.4, also in
     Misra & Enge, *Global Positioning System*, 2nd ed. 2006, ch. 2.) C_en is the
-    ECEF → NED rotation :func:`jaxnav.earth.C_en` at the receiver's geodetic
+    ECEF → NED rotation :func:`jaxnav.math.earth.C_en` at the receiver's geodetic
     latitude and longitude, so the horizontal plane is normal to the
     ellipsoid.
 

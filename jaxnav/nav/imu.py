@@ -53,14 +53,23 @@ is linear in it: gradients with respect to it exist at zero. The helpers
 :func:`psd_from_density` and the unit conversions below translate datasheet
 figures (°/√h, µg/√Hz, °/h, mg, ppm).
 
-Randomness is counter-based (``ARCHITECTURE.md``, "Randomness"): noise
-sample k of stream s is drawn from ``fold_in(fold_in(noise_key, s), k)`` with
-the fixed stream ids :data:`STREAM_ACCEL_NOISE` … :data:`STREAM_GM_INIT`, and
-each drawn constant from ``fold_in(error_key, field_id)``. So a trajectory's
-noise does not depend on batch size, chunking, sharding, the solver's steps
-or the order in which samples are asked for. Use different keys for
-:func:`draw_imu_errors` and :func:`imu_measure` (e.g. ``fold_in(key, 0)`` and
-``fold_in(key, 1)`` of the trajectory key).
+Every error field is declared once, in :data:`IMU_ERROR_FIELDS` (an
+:class:`ErrorField` per field: SI name and unit, scenario-file name and unit
+with the factor to SI, allowed range, drawn or process parameter, random
+stream, error-budget group). :class:`ImuErrorSpec`, the scenario's
+``ImuConfig`` and its parser, :meth:`jaxnav.scenario.Scenario.imu_spec` and
+:data:`jaxnav.studies.tuning.BUDGET_GROUPS` are generated from it.
+
+Randomness is counter-based (``docs/architecture.md``, "Random streams";
+:mod:`jaxnav.streams`): noise sample k of stream s is drawn from
+``fold_in(fold_in(noise_key, s), k)`` with the named streams
+``streams.IMU_NOISE_*``, and each drawn constant from
+``fold_in(error_key, field.stream_id)`` with the named ``streams.IMU_CONST_*``
+of its :class:`ErrorField`. So a trajectory's noise does not depend on batch
+size, chunking, sharding, the solver's steps, the order in which samples are
+asked for or the order of the fields. Use different keys for
+:func:`draw_imu_errors` and :func:`imu_measure`: the ``imu_errors`` and
+``imu_noise`` keys of :func:`jaxnav.streams.fan_out`.
 
 Example:
     >>> import jax, jax.numpy as jnp
@@ -77,16 +86,23 @@ Example:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav.rotations import skew
+from jaxnav import streams
+from jaxnav.math.rotations import skew
+from jaxnav.streams import counter_normal
+from jaxnav._config import f64 as _f64
 
 __all__ = [
     "MeanStd",
+    "ErrorField",
+    "IMU_ERROR_FIELDS",
+    "attributes_doc",
     "ImuErrorSpec",
     "ImuErrors",
     "ImuNoiseState",
@@ -106,13 +122,6 @@ __all__ = [
     "PPM",
     "MPS_PER_RTHOUR_TO_MPS_PER_RTS",
     "PRESETS",
-    "STREAM_ACCEL_NOISE",
-    "STREAM_GYRO_NOISE",
-    "STREAM_ACCEL_GM",
-    "STREAM_GYRO_GM",
-    "STREAM_ACCEL_RW",
-    "STREAM_GYRO_RW",
-    "STREAM_GM_INIT",
 ]
 
 # --- unit conversions -----------------------------------------------------------
@@ -132,22 +141,6 @@ MG_TO_MPS2 = 1e-3 * G0_MPS2
 PPM = 1e-6
 """One part per million (scale-factor unit)."""
 
-# --- fixed random-stream ids (never renumber: results depend on them) -----------
-
-STREAM_ACCEL_NOISE = 0
-"""Stream of the accelerometer white noise w_k."""
-STREAM_GYRO_NOISE = 1
-"""Stream of the gyro white noise w_k."""
-STREAM_ACCEL_GM = 2
-"""Stream of the drivers η_k of the accelerometer Gauss–Markov bias."""
-STREAM_GYRO_GM = 3
-"""Stream of the drivers η_k of the gyro Gauss–Markov bias."""
-STREAM_ACCEL_RW = 4
-"""Stream of the drivers of the accelerometer bias random walk."""
-STREAM_GYRO_RW = 5
-"""Stream of the drivers of the gyro bias random walk."""
-STREAM_GM_INIT = 6
-"""Stream of the stationary initial Gauss–Markov states (sample 0: accel, 1: gyro)."""
 
 
 def psd_from_density(density):
@@ -190,70 +183,159 @@ class MeanStd(NamedTuple):
     std: jax.Array
 
 
-class ImuErrorSpec(NamedTuple):
-    """Specification of an IMU's errors (thesis §5.2.2, plus bias drift).
+@dataclass(frozen=True)
+class ErrorField:
+    """The one declaration of a sensor-error field (IMU: :data:`IMU_ERROR_FIELDS`, baro:
+    :data:`jaxnav.nav.baro.BARO_ERROR_FIELDS`).
 
-    Drawn per run (``MeanStd`` of (3,) arrays, axes body x, y, z):
+    The kernel spec (:class:`ImuErrorSpec`), the scenario-file schema and its
+    range checks, the SI conversion of the scenario, the error-budget groups
+    and the attribute docs are all generated from these records.
+
+    A scenario-file value v (unit ``file_unit``) is v · ``to_si`` in SI
+    (unit ``si_unit``). Allowed values in the file: for a drawn field the
+    mean in [−hi, hi] and the std in [0, hi]; for a process parameter the
+    value in [lo, hi] (``lo_open``: (lo, hi]).
 
     Attributes:
-        accel_misalignment_rad: accelerometer triad misalignment angles θ_a [rad].
-        gyro_misalignment_rad: gyro triad misalignment angles θ_g [rad].
-        accel_scale_factor: accelerometer scale-factor errors s_a [–].
-        gyro_scale_factor: gyro scale-factor errors s_g [–].
-        accel_bias_mps2: accelerometer constant bias b_a [m/s²].
-        gyro_bias_radps: gyro constant bias b_g [rad/s].
-
-    Process parameters (plain (3,) arrays, not drawn):
-
-    Attributes:
-        accel_noise_density_mps2_rthz: accelerometer white-noise density N_a
-            [m/s²/√Hz] (velocity random walk; PSD = N_a²).
-        gyro_noise_density_radps_rthz: gyro white-noise density N_g [rad/s/√Hz]
-            (angle random walk; PSD = N_g²).
-        accel_gm_std_mps2: accelerometer bias-instability σ (stationary std of the
-            Gauss–Markov bias) [m/s²].
-        accel_gm_time_s: its correlation time τ [s], > 0.
-        gyro_gm_std_radps: gyro bias-instability σ [rad/s].
-        gyro_gm_time_s: its correlation time τ [s], > 0.
-        accel_rw_density_mps3_rthz: acceleration random walk K_a, density of the
-            bias rate [m/s³/√Hz].
-        gyro_rw_density_radps2_rthz: rate random walk K_g [rad/s²/√Hz].
+        name: kernel field name in SI, e.g. ``"accel_bias_mps2"``.
+        symbol: the model's symbol, e.g. ``"b_a"``.
+        doc: what the field is, in a few words.
+        si_unit: SI unit of the kernel value (``"–"`` when dimensionless).
+        file_name: scenario-file field name, e.g. ``"accel_bias_ug"``.
+        file_unit: scenario-file (datasheet) unit, as error messages print it.
+        to_si: SI value of one file unit (e.g. :data:`UG_TO_MPS2`).
+        hi: upper limit of the allowed range [file unit].
+        drawn: True: mean and std, drawn once per run (mean + std · z);
+            False: a process parameter (used as given).
+        stream: name of its random stream in :mod:`jaxnav.streams`: for a
+            drawn field its constant (``IMU_CONST_*``, ``BARO_CONST_*``), for a
+            process parameter the noise stream it scales (``IMU_NOISE_*``,
+            ``BARO_NOISE_*``); the id is :attr:`stream_id`.
+        lo: lower limit of a process parameter [file unit].
+        lo_open: the lower limit is excluded.
+        default_si: SI value without a preset or file value.
+        budget: name of its error-budget group (:data:`jaxnav.studies.tuning.BUDGET_GROUPS`),
+            or ``None``.
     """
 
-    accel_misalignment_rad: MeanStd
-    gyro_misalignment_rad: MeanStd
-    accel_scale_factor: MeanStd
-    gyro_scale_factor: MeanStd
-    accel_bias_mps2: MeanStd
-    gyro_bias_radps: MeanStd
-    accel_noise_density_mps2_rthz: jax.Array
-    gyro_noise_density_radps_rthz: jax.Array
-    accel_gm_std_mps2: jax.Array
-    accel_gm_time_s: jax.Array
-    gyro_gm_std_radps: jax.Array
-    gyro_gm_time_s: jax.Array
-    accel_rw_density_mps3_rthz: jax.Array
-    gyro_rw_density_radps2_rthz: jax.Array
+    name: str
+    symbol: str
+    doc: str
+    si_unit: str
+    file_name: str
+    file_unit: str
+    to_si: float
+    hi: float
+    drawn: bool
+    stream: str
+    lo: float = 0.0
+    lo_open: bool = False
+    default_si: float = 0.0
+    budget: str | None = None
+
+    def __post_init__(self):
+        level = ("IMU_CONST_", "BARO_CONST_") if self.drawn else ("IMU_NOISE_", "BARO_NOISE_")
+        if not self.stream.startswith(level) or not isinstance(getattr(streams, self.stream, None), int):
+            raise ValueError(f"ErrorField {self.name}: stream must name a {' or '.join(p + '*' for p in level)} "
+                             f"id of jaxnav.streams; got {self.stream!r}")
+
+    @property
+    def stream_id(self) -> int:
+        """The numeric id of :attr:`stream` (``getattr(jaxnav.streams, stream)``)."""
+        return getattr(streams, self.stream)
+
+    def file_range(self) -> str:
+        """The allowed file values in words, e.g. ``"mean in [-100, 100], std in [0, 100] mrad"``."""
+        if self.drawn:
+            return f"mean in [{-self.hi:g}, {self.hi:g}], std in [0, {self.hi:g}] {self.file_unit}"
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}] {self.file_unit}"
+
+    def si_line(self) -> str:
+        """One attribute line of the kernel spec's docstring."""
+        what = "drawn per run (MeanStd)" if self.drawn else "process parameter"
+        return f"{self.name}: {self.doc} {self.symbol} [{self.si_unit}]; {what}, stream ``{self.stream}``."
+
+    def file_line(self) -> str:
+        """One attribute line of the scenario config's docstring."""
+        if self.file_unit == self.si_unit and self.to_si == 1.0:
+            conv = f"SI (``{self.name}``)"
+        else:
+            si = "" if self.si_unit == "–" else f" {self.si_unit}"
+            conv = f"1 {self.file_unit} = {self.to_si:.7g}{si} (``{self.name}``)"
+        return f"{self.file_name}: {self.doc} {self.symbol} [{self.file_unit}]; {conv}; {self.file_range()}."
 
 
-_DRAWN_FIELDS = (
-    "accel_misalignment_rad",
-    "gyro_misalignment_rad",
-    "accel_scale_factor",
-    "gyro_scale_factor",
-    "accel_bias_mps2",
-    "gyro_bias_radps",
+def attributes_doc(head: str, lines) -> str:
+    """A Google-style docstring: ``head``, then an ``Attributes:`` list of ``lines``."""
+    body = "\n".join(f"    {line}" for line in lines)
+    return f"{head}\n\nAttributes:\n{body}\n"
+
+
+IMU_ERROR_FIELDS: tuple[ErrorField, ...] = (
+    ErrorField("accel_misalignment_rad", "θ_a", "accelerometer triad misalignment angles", "rad",
+               "accel_misalignment_mrad", "mrad", 1e-3, 100.0, True, "IMU_CONST_ACCEL_MISALIGNMENT"),
+    ErrorField("gyro_misalignment_rad", "θ_g", "gyro triad misalignment angles", "rad",
+               "gyro_misalignment_mrad", "mrad", 1e-3, 100.0, True, "IMU_CONST_GYRO_MISALIGNMENT"),
+    ErrorField("accel_scale_factor", "s_a", "accelerometer scale-factor errors", "–",
+               "accel_scale_factor_ppm", "ppm", PPM, 1e5, True, "IMU_CONST_ACCEL_SCALE_FACTOR",
+               budget="accel_scale_factor"),
+    ErrorField("gyro_scale_factor", "s_g", "gyro scale-factor errors", "–",
+               "gyro_scale_factor_ppm", "ppm", PPM, 1e5, True, "IMU_CONST_GYRO_SCALE_FACTOR",
+               budget="gyro_scale_factor"),
+    ErrorField("accel_bias_mps2", "b_a", "accelerometer constant (turn-on) bias", "m/s²",
+               "accel_bias_ug", "µg", UG_TO_MPS2, 1e6, True, "IMU_CONST_ACCEL_BIAS", budget="accel_bias"),
+    ErrorField("gyro_bias_radps", "b_g", "gyro constant (turn-on) bias", "rad/s",
+               "gyro_bias_dph", "deg/h", DEG_PER_HOUR_TO_RADPS, 1e5, True, "IMU_CONST_GYRO_BIAS",
+               budget="gyro_bias"),
+    ErrorField("accel_noise_density_mps2_rthz", "N_a", "accelerometer white-noise density (velocity random walk)",
+               "m/s²/√Hz", "accel_noise_ug_rthz", "µg/√Hz", UG_TO_MPS2, 1e5, False, "IMU_NOISE_ACCEL_WHITE",
+               budget="accel_noise"),
+    ErrorField("gyro_noise_density_radps_rthz", "N_g", "gyro white-noise density (angle random walk)",
+               "rad/s/√Hz", "gyro_noise_deg_rth", "deg/√h", DEG_PER_RTHOUR_TO_RAD_PER_RTS, 100.0, False,
+               "IMU_NOISE_GYRO_WHITE", budget="gyro_noise"),
+    ErrorField("accel_gm_std_mps2", "σ_a", "accelerometer bias instability (stationary std of the Gauss–Markov bias)",
+               "m/s²", "accel_gm_std_ug", "µg", UG_TO_MPS2, 1e6, False, "IMU_NOISE_ACCEL_GM"),
+    ErrorField("accel_gm_time_s", "τ_a", "correlation time of the accelerometer Gauss–Markov bias", "s",
+               "accel_gm_time_s", "s", 1.0, 1e7, False, "IMU_NOISE_ACCEL_GM", lo_open=True, default_si=3600.0),
+    ErrorField("gyro_gm_std_radps", "σ_g", "gyro bias instability (stationary std of the Gauss–Markov bias)",
+               "rad/s", "gyro_gm_std_dph", "deg/h", DEG_PER_HOUR_TO_RADPS, 1e5, False, "IMU_NOISE_GYRO_GM"),
+    ErrorField("gyro_gm_time_s", "τ_g", "correlation time of the gyro Gauss–Markov bias", "s",
+               "gyro_gm_time_s", "s", 1.0, 1e7, False, "IMU_NOISE_GYRO_GM", lo_open=True, default_si=3600.0),
+    # 1 µg/√h = 9.80665e-6 m/s² / 60 √s = 1.634e-7 m/s³/√Hz
+    ErrorField("accel_rw_density_mps3_rthz", "K_a", "accelerometer bias random walk (density of the bias rate)",
+               "m/s³/√Hz", "accel_rw_ug_rth", "µg/√h", UG_TO_MPS2 / 60.0, 1e5, False, "IMU_NOISE_ACCEL_RW"),
+    # 1 °/h/√h = 4.848e-6 rad/s / 60 √s = 8.08e-8 rad/s²/√Hz
+    ErrorField("gyro_rw_density_radps2_rthz", "K_g", "gyro rate random walk (density of the bias rate)",
+               "rad/s²/√Hz", "gyro_rw_dph_rth", "deg/h/√h", DEG_PER_HOUR_TO_RADPS / 60.0, 1e5, False,
+               "IMU_NOISE_GYRO_RW"),
 )
-_PROCESS_FIELDS = (
-    "accel_noise_density_mps2_rthz",
-    "gyro_noise_density_radps_rthz",
-    "accel_gm_std_mps2",
-    "accel_gm_time_s",
-    "gyro_gm_std_radps",
-    "gyro_gm_time_s",
-    "accel_rw_density_mps3_rthz",
-    "gyro_rw_density_radps2_rthz",
-)
+"""The IMU's error fields, one :class:`ErrorField` each, in the order of :class:`ImuErrorSpec`.
+
+Drawn fields are (3,) ``MeanStd`` (axes body x, y, z), process parameters
+(3,) arrays. Ranges and file units are those of the scenario's
+``[sensors.imu]`` table.
+"""
+
+_DRAWN_FIELDS = tuple(f.name for f in IMU_ERROR_FIELDS if f.drawn)
+_PROCESS_FIELDS = tuple(f.name for f in IMU_ERROR_FIELDS if not f.drawn)
+
+
+class ImuErrorSpec(NamedTuple("_ImuErrorSpecFields",
+                              [(f.name, MeanStd if f.drawn else jax.Array) for f in IMU_ERROR_FIELDS])):
+    __doc__ = attributes_doc(
+        "Specification of an IMU's errors (thesis §5.2.2, plus bias drift), SI, (3,) per field "
+        "(axes body x, y, z).\n\nGenerated from :data:`IMU_ERROR_FIELDS`: the drawn fields are "
+        ":class:`MeanStd` (drawn per run as mean + std · z), the process parameters plain (3,) "
+        "arrays; ``stream`` is the field's id in :mod:`jaxnav.streams`.",
+        [f.si_line() for f in IMU_ERROR_FIELDS])
+    __slots__ = ()
+
+    @classmethod
+    def zeros(cls) -> "ImuErrorSpec":
+        """An error-free specification: every field at its ``default_si`` (zero; Gauss–Markov times 3600 s)."""
+        z3 = np.zeros(3)
+        return cls(**{f.name: MeanStd(z3, z3) if f.drawn else np.full(3, f.default_si) for f in IMU_ERROR_FIELDS})
 
 
 class ImuErrors(NamedTuple):
@@ -311,10 +393,6 @@ class ImuNoiseState(NamedTuple):
 # --- helpers --------------------------------------------------------------------------
 
 
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.float64)
-
-
 def _vec3(name: str, x) -> jax.Array:
     shape = jnp.shape(x)
     if shape != (3,):
@@ -335,27 +413,6 @@ def _check_spec(spec) -> None:
         _vec3(f"spec.{name}", getattr(spec, name))
 
 
-def counter_normal(key, stream: int, k, shape=(3,)) -> jax.Array:
-    """Standard normal sample k of random stream ``stream``: counter-based, stateless.
-
-    z = normal(fold_in(fold_in(key, stream), k))  (``ARCHITECTURE.md``, "Randomness")
-
-    The value depends only on (key, stream, k), never on how many other samples
-    were drawn before or beside it.
-
-    Args:
-        key: a JAX PRNG key (typically the trajectory's noise key).
-        stream: fixed stream id (a Python int, e.g. :data:`STREAM_ACCEL_NOISE`).
-        k: sample counter (int, may be traced).
-        shape: static shape of the sample.
-
-    Returns:
-        float64 array of ``shape``, N(0, 1) entries.
-    """
-    sub = jax.random.fold_in(jax.random.fold_in(key, stream), k)
-    return jax.random.normal(sub, shape, dtype=jnp.float64)
-
-
 def draw_gaussian(key, field_id: int, field: MeanStd) -> jax.Array:
     """Draw one per-run constant: x = μ + σ · z, z ~ N(0, 1) from fold_in(key, field_id).
 
@@ -365,7 +422,8 @@ def draw_gaussian(key, field_id: int, field: MeanStd) -> jax.Array:
 
     Args:
         key: a JAX PRNG key.
-        field_id: fixed integer id of the field (keeps draws independent of field order).
+        field_id: the field's named stream id (``jaxnav.streams.IMU_CONST_*``,
+            ``BARO_CONST_*``; keeps draws independent of field order).
         field: :class:`MeanStd` with mean μ and std σ of equal shape.
 
     Returns:
@@ -373,8 +431,7 @@ def draw_gaussian(key, field_id: int, field: MeanStd) -> jax.Array:
     """
     mean = _f64(field.mean)
     std = _f64(field.std)
-    z = jax.random.normal(jax.random.fold_in(key, field_id), jnp.shape(mean), dtype=jnp.float64)
-    return mean + std * z
+    return mean + std * streams.constant_normal(key, field_id, jnp.shape(mean))
 
 
 def misalignment_matrix(theta_rad) -> jax.Array:
@@ -398,8 +455,9 @@ def misalignment_matrix(theta_rad) -> jax.Array:
 def draw_imu_errors(key, spec: ImuErrorSpec) -> ImuErrors:
     """Draw one run's IMU error constants (thesis §5.2.2): each = mean + std · z.
 
-    Field j of :data:`_DRAWN_FIELDS` (θ_a, θ_g, s_a, s_g, b_a, b_g in that order,
-    ids 0–5) uses z from ``fold_in(key, j)``; the process parameters are copied.
+    Each drawn field f of :data:`IMU_ERROR_FIELDS` (θ_a, θ_g, s_a, s_g, b_a,
+    b_g) uses z from ``fold_in(key, f.stream)``, its named stream
+    ``jaxnav.streams.IMU_CONST_*``; the process parameters are copied.
 
     Args:
         key: a JAX PRNG key for this trajectory's error constants.
@@ -409,8 +467,8 @@ def draw_imu_errors(key, spec: ImuErrorSpec) -> ImuErrors:
         :class:`ImuErrors`.
     """
     _check_spec(spec)
-    drawn = {name: draw_gaussian(key, j, getattr(spec, name)) for j, name in enumerate(_DRAWN_FIELDS)}
-    process = {name: _f64(getattr(spec, name)) for name in _PROCESS_FIELDS}
+    drawn = {f.name: draw_gaussian(key, f.stream_id, getattr(spec, f.name)) for f in IMU_ERROR_FIELDS if f.drawn}
+    process = {f.name: _f64(getattr(spec, f.name)) for f in IMU_ERROR_FIELDS if not f.drawn}
     return ImuErrors(
         accel_misalignment=misalignment_matrix(drawn["accel_misalignment_rad"]),
         gyro_misalignment=misalignment_matrix(drawn["gyro_misalignment_rad"]),
@@ -422,14 +480,15 @@ def draw_imu_errors(key, spec: ImuErrorSpec) -> ImuErrors:
 def init_imu_noise_state(errors: ImuErrors, noise_key, *, stationary: bool = True) -> ImuNoiseState:
     """Initial random-process state at sample 0.
 
-    β_0 = σ · z (z from stream :data:`STREAM_GM_INIT`, sample 0 for the
+    β_0 = σ · z (z from stream :data:`jaxnav.streams.IMU_NOISE_GM_INIT`, sample 0 for the
     accelerometers, 1 for the gyros) — the stationary distribution of the
     Gauss–Markov bias — or β_0 = 0 when ``stationary`` is False; the random
     walks start at r_0 = 0.
 
     Args:
         errors: :class:`ImuErrors` of the run.
-        noise_key: the trajectory's noise key (the one passed to :func:`imu_measure`).
+        noise_key: the trajectory's noise key (the one passed to :func:`imu_measure`;
+            ``jaxnav.streams.fan_out(...).imu_noise``).
         stationary: static option; start the Gauss–Markov biases in their
             stationary distribution (True) or at zero (False).
 
@@ -440,8 +499,8 @@ def init_imu_noise_state(errors: ImuErrors, noise_key, *, stationary: bool = Tru
         raise ValueError(f"stationary must be a Python bool (static option); got {stationary!r}")
     zeros = jnp.zeros(3, dtype=jnp.float64)
     if stationary:
-        beta_a = _f64(errors.accel_gm_std_mps2) * counter_normal(noise_key, STREAM_GM_INIT, 0)
-        beta_g = _f64(errors.gyro_gm_std_radps) * counter_normal(noise_key, STREAM_GM_INIT, 1)
+        beta_a = _f64(errors.accel_gm_std_mps2) * counter_normal(noise_key, streams.IMU_NOISE_GM_INIT, 0)
+        beta_g = _f64(errors.gyro_gm_std_radps) * counter_normal(noise_key, streams.IMU_NOISE_GM_INIT, 1)
     else:
         beta_a, beta_g = zeros, zeros
     return ImuNoiseState(beta_a, beta_g, zeros, zeros)
@@ -462,7 +521,7 @@ def imu_measure(f_true_b, omega_true_b, errors: ImuErrors, noise_key, k, dt, gm_
 
     w_k = (N / √T) z_k (band-limited white noise held over the sample, variance
     PSD / T, thesis §3.5), z_k from ``fold_in(fold_in(noise_key, stream), k)``
-    with streams :data:`STREAM_ACCEL_NOISE` and :data:`STREAM_GYRO_NOISE`; then
+    with streams :data:`jaxnav.streams.IMU_NOISE_ACCEL_WHITE` and :data:`jaxnav.streams.IMU_NOISE_GYRO_WHITE`; then
 
     β_{k+1} = φ β_k + σ √(1 − φ²) η_k,  φ = exp(−T/τ)      (streams *_GM)
     r_{k+1} = r_k + K √T ζ_k                                (streams *_RW)
@@ -487,8 +546,8 @@ def imu_measure(f_true_b, omega_true_b, errors: ImuErrors, noise_key, k, dt, gm_
     dt = _f64(dt)
     sqrt_dt = jnp.sqrt(dt)
 
-    z_a = counter_normal(noise_key, STREAM_ACCEL_NOISE, k)
-    z_g = counter_normal(noise_key, STREAM_GYRO_NOISE, k)
+    z_a = counter_normal(noise_key, streams.IMU_NOISE_ACCEL_WHITE, k)
+    z_g = counter_normal(noise_key, streams.IMU_NOISE_GYRO_WHITE, k)
     noise_a = _f64(errors.accel_noise_density_mps2_rthz) * z_a / sqrt_dt
     noise_g = _f64(errors.gyro_noise_density_radps_rthz) * z_g / sqrt_dt
 
@@ -513,19 +572,19 @@ def imu_measure(f_true_b, omega_true_b, errors: ImuErrors, noise_key, k, dt, gm_
             errors.accel_gm_std_mps2,
             errors.accel_gm_time_s,
             dt,
-            counter_normal(noise_key, STREAM_ACCEL_GM, k),
+            counter_normal(noise_key, streams.IMU_NOISE_ACCEL_GM, k),
         ),
         gyro_gm_radps=_gauss_markov_step(
             gm_state.gyro_gm_radps,
             errors.gyro_gm_std_radps,
             errors.gyro_gm_time_s,
             dt,
-            counter_normal(noise_key, STREAM_GYRO_GM, k),
+            counter_normal(noise_key, streams.IMU_NOISE_GYRO_GM, k),
         ),
         accel_rw_mps2=gm_state.accel_rw_mps2
-        + errors.accel_rw_density_mps3_rthz * sqrt_dt * counter_normal(noise_key, STREAM_ACCEL_RW, k),
+        + errors.accel_rw_density_mps3_rthz * sqrt_dt * counter_normal(noise_key, streams.IMU_NOISE_ACCEL_RW, k),
         gyro_rw_radps=gm_state.gyro_rw_radps
-        + errors.gyro_rw_density_radps2_rthz * sqrt_dt * counter_normal(noise_key, STREAM_GYRO_RW, k),
+        + errors.gyro_rw_density_radps2_rthz * sqrt_dt * counter_normal(noise_key, streams.IMU_NOISE_GYRO_RW, k),
     )
     return f_meas, w_meas, next_state
 

@@ -43,8 +43,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import earth
+from jaxnav.math import earth
 from jaxnav.nav import gps
+from jaxnav._config import f64 as _f
 
 __all__ = [
     "C_MPS",
@@ -64,10 +65,6 @@ LIGHT_TIME_ITERATIONS = 3
 """Fixed-point iterations on the transit time τ (module docstring)."""
 
 _F = jnp.float64
-
-
-def _f(x) -> jax.Array:
-    return jnp.asarray(x, dtype=_F)
 
 
 def _check_shape(name: str, x, shape: tuple) -> None:
@@ -201,7 +198,7 @@ def simulate_pseudoranges(
     Satellite positions from :func:`jaxnav.nav.gps.satellite_positions_ecef_m`;
     Ω̇_e = :data:`jaxnav.nav.gps.OMEGA_E_DOT_RADPS`; the receiver's geodetic
     latitude and longitude for the elevation come from
-    :func:`jaxnav.earth.ecef_to_geodetic`. Without ``light_time`` the
+    :func:`jaxnav.math.earth.ecef_to_geodetic`. Without ``light_time`` the
     satellites are taken at t_rx (the geometry of :func:`jaxnav.nav.gps.dop`
     when ``sagnac=False`` too; with ``sagnac`` they are rotated by
     Ω̇_e |r_sat − r_rx| / c); ``sagnac=False`` leaves out the rotation only.

@@ -20,7 +20,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxnav import earth
+from jaxnav.math import earth
 from jaxnav.nav.strapdown import NavState, _check_nav, _check_shape
 
 __all__ = ["ideal_imu_outputs", "ideal_imu_from_body_motion", "body_motion_to_ned"]
@@ -34,7 +34,7 @@ def ideal_imu_outputs(nav: NavState, accel_ned_mps2, omega_lb_b_radps) -> tuple[
 
     ω_ie earth rate, ω_el transport rate (thesis (3.8)), g_pb plumb-bob
     gravity, all in L at the position of ``nav`` and from
-    :mod:`jaxnav.earth` exactly as the mechanisation uses them, so
+    :mod:`jaxnav.math.earth` exactly as the mechanisation uses them, so
     ``strapdown_derivative(nav, *ideal_imu_outputs(nav, a, w))`` has
     velocity derivative ``a`` and attitude derivative ``C_bl [w×]``.
 

@@ -10,10 +10,10 @@ Inertial Navigation Technology*, 2nd ed., §3.5):
 with f_b the specific force and ω_ib the body rate relative to inertial
 space (what accelerometers and gyros measure, body axes), ω_ie the earth
 rate and ω_el the transport rate (both in L), g_pb the plumb-bob gravity
-(:func:`jaxnav.earth.gravity_ned_mps2`), R_N, R_E the WGS-84 radii.
+(:func:`jaxnav.math.earth.gravity_ned_mps2`), R_N, R_E the WGS-84 radii.
 
 The derivative is continuous-time. The Gram–Schmidt re-orthonormalisation of
-``C_bl`` (thesis §2.1.3, :func:`jaxnav.rotations.orthonormalize`) is applied
+``C_bl`` (thesis §2.1.3, :func:`jaxnav.math.rotations.orthonormalize`) is applied
 after every integration step, not inside the derivative: the integration
 loop calls :func:`renormalize` on the state after each step
 (:func:`strapdown_step` and :func:`run_ins` do this).
@@ -32,8 +32,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxnav import earth, rotations
-from jaxnav.integrate import RK4
+from jaxnav.math import earth, rotations
+from jaxnav.math.integrate import RK4
+from jaxnav._config import f64 as _f64
 
 __all__ = [
     "NavState",
@@ -112,10 +113,6 @@ class NavErrors(NamedTuple):
     psi_rad: jax.Array
 
 
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.float64)
-
-
 def _check_shape(func: str, name: str, x, shape) -> jax.Array:
     x = _f64(x)
     if x.shape != tuple(shape):
@@ -149,11 +146,11 @@ def strapdown_derivative(nav: NavState, specific_force_b_mps2, omega_ib_b_radps)
         l̇    = v_N / (R_N + h),   L̇ = v_E / ((R_E + h) cos l),   ḣ = −v_D
         Ċ_bl = C_bl [ω_ib×] − [(ω_ie + ω_el)×] C_bl
 
-    ω_ie = W_e (cos l, 0, −sin l) (:func:`jaxnav.earth.earth_rate_ned_radps`),
+    ω_ie = W_e (cos l, 0, −sin l) (:func:`jaxnav.math.earth.earth_rate_ned_radps`),
     ω_el = (v_E/(R_E+h), −v_N/(R_N+h), −v_E tan l/(R_E+h)) (thesis (3.8),
-    :func:`jaxnav.earth.transport_rate_ned_radps`), g_pb the WGS-84 normal
+    :func:`jaxnav.math.earth.transport_rate_ned_radps`), g_pb the WGS-84 normal
     (plumb-bob) gravity with its small north component above the ellipsoid
-    (:func:`jaxnav.earth.gravity_ned_mps2`). Re-orthonormalisation is not
+    (:func:`jaxnav.math.earth.gravity_ned_mps2`). Re-orthonormalisation is not
     part of the derivative; see :func:`renormalize`. Singular at the poles.
 
     Args:
@@ -169,7 +166,7 @@ def strapdown_derivative(nav: NavState, specific_force_b_mps2, omega_ib_b_radps)
 
     Example:
         >>> import jax.numpy as jnp
-        >>> from jaxnav import earth
+        >>> from jaxnav.math import earth
         >>> nav = nav_from_euler(0.0, 0.0, 0.0, jnp.zeros(3), 0.0, 0.0, 0.0)
         >>> f_b = -earth.gravity_ned_mps2(0.0, 0.0)
         >>> w_ib = earth.earth_rate_ned_radps(0.0)
@@ -205,7 +202,7 @@ def baro_gains(time_constant_s, lat_rad=0.0, alt_m=0.0) -> BaroGains:
         k1 = 3/τ,   k2 = 3/τ² + λ0²,   k3 = 1/τ³
 
     λ0² is the vertical gradient of normal gravity at (lat, alt)
-    (:func:`jaxnav.earth.normal_gravity_mps2`, ≈ 3.086e-6 s⁻²). With this
+    (:func:`jaxnav.math.earth.normal_gravity_mps2`, ≈ 3.086e-6 s⁻²). With this
     choice an initial altitude error h0 decays as
     h0 (1 − 2t/τ + t²/(2τ²)) e^{−t/τ}.
 
@@ -270,7 +267,7 @@ def renormalize(nav: NavState) -> NavState:
     """Gram–Schmidt re-orthonormalisation of ``C_bl`` after an integration step.
 
     Thesis §2.1.3: the six orthonormality conditions of C_bl are restored
-    after every integration step (:func:`jaxnav.rotations.orthonormalize`).
+    after every integration step (:func:`jaxnav.math.rotations.orthonormalize`).
     Every integration loop over :func:`strapdown_derivative` calls this after
     each step.
 
@@ -304,7 +301,7 @@ def strapdown_step(solver, nav: NavState, specific_force_b_mps2, omega_ib_b_radp
     C_bl (:func:`renormalize`, thesis §2.1.3).
 
     Args:
-        solver: a :mod:`jaxnav.integrate` solver (e.g. ``RK4()``).
+        solver: a :mod:`jaxnav.math.integrate` solver (e.g. ``RK4()``).
         nav: :class:`NavState` at t0.
         specific_force_b_mps2: (3,) f_b held over the step [m/s²].
         omega_ib_b_radps: (3,) ω_ib in body axes held over the step [rad/s].
@@ -369,7 +366,7 @@ def run_ins(nav0: NavState, f_b_seq, omega_ib_b_seq, dt, solver=None, *, decimat
         f_b_seq: (N, 3) specific force samples in body axes [m/s²].
         omega_ib_b_seq: (N, 3) gyro samples ω_ib in body axes [rad/s].
         dt: sample (step) time [s].
-        solver: a :mod:`jaxnav.integrate` solver; default ``RK4()``.
+        solver: a :mod:`jaxnav.math.integrate` solver; default ``RK4()``.
         decimate: static int ≥ 1; log every ``decimate``-th state. N must be
             a multiple of it.
         checkpoint: static bool; wrap each step in ``jax.checkpoint``.
@@ -466,7 +463,7 @@ def run_ins_baro(
 def nav_from_euler(lat_rad, lon_rad, alt_m, vel_ned_mps, yaw_rad, pitch_rad, roll_rad) -> NavState:
     """Build a :class:`NavState` from position, NED velocity and 3-2-1 Euler angles.
 
-    C_bl from thesis (2.8) (:func:`jaxnav.rotations.euler_to_dcm`).
+    C_bl from thesis (2.8) (:func:`jaxnav.math.rotations.euler_to_dcm`).
 
     Args:
         lat_rad, lon_rad: () geodetic latitude and longitude [rad].

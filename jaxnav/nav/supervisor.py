@@ -24,8 +24,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxnav import earth, rotations
-from jaxnav.integrate import RK4
+from jaxnav.math import earth, rotations
+from jaxnav.math.integrate import RK4
 from jaxnav.nav.strapdown import NavState, _check_nav, _check_seq, _check_shape, _check_static_int, _f64, _scan_steps
 
 __all__ = [
@@ -129,7 +129,7 @@ def _check_sup(func, sup):
 def supervisor_from_nav(nav: NavState) -> SupervisorState:
     """Supervisor state with the position and attitude of a :class:`NavState`.
 
-    q from C_bl by :func:`jaxnav.rotations.dcm_to_quat` (q0 ≥ 0).
+    q from C_bl by :func:`jaxnav.math.rotations.dcm_to_quat` (q0 ≥ 0).
 
     Args:
         nav: :class:`~jaxnav.nav.strapdown.NavState`.
@@ -182,7 +182,7 @@ def supervisor_derivative(sup: SupervisorState, vel_b_mps, omega_lb_b_radps) -> 
 
 
 def renormalize_supervisor(sup: SupervisorState) -> SupervisorState:
-    """Restore |q| = 1 after an integration step (:func:`jaxnav.rotations.quat_normalize`).
+    """Restore |q| = 1 after an integration step (:func:`jaxnav.math.rotations.quat_normalize`).
 
     Args:
         sup: :class:`SupervisorState`.
@@ -202,7 +202,7 @@ def supervisor_step(solver, sup: SupervisorState, vel_b_mps, omega_lb_b_radps, t
     """Advance the supervisor over [t0, t1] with held inputs, then renormalise q.
 
     Args:
-        solver: a :mod:`jaxnav.integrate` solver.
+        solver: a :mod:`jaxnav.math.integrate` solver.
         sup: :class:`SupervisorState` at t0.
         vel_b_mps: (3,) (U, V, W) held over the step [m/s].
         omega_lb_b_radps: (3,) (P, Q, R) held over the step [rad/s].

@@ -49,8 +49,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import earth, rotations
-from jaxnav.integrate import rk4_step
+from jaxnav.math import earth, rotations
+from jaxnav.math.integrate import rk4_step
 from jaxnav.nav.sensors import ideal_imu_outputs
 from jaxnav.nav.strapdown import NavState, _check_seq, _f64
 
@@ -403,7 +403,7 @@ def from_nav_series(navs: NavState, dt) -> tuple[jax.Array, jax.Array, jax.Array
 
     This is second-order accurate in dt (an O(dt²) error in the held
     samples); for exact segments use :func:`generate`. A coarser series can
-    be brought to the step ``dt`` with :mod:`jaxnav.interp` first.
+    be brought to the step ``dt`` with :mod:`jaxnav.math.interp` first.
 
     Args:
         navs: :class:`NavState` series with a leading axis of length N+1.

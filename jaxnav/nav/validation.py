@@ -48,7 +48,7 @@ is exact: :func:`cross_track_errors`. Since d(φ_e + s_e/R_N)/dt = Ω ψ_e + b_g
 yaw-gyro bias, with the 17-hour period 2π/Ω.
 
 **Attitude-change errors** (thesis §6.2.3). The Euler-angle kinematics
-(thesis (6.19), :func:`jaxnav.rotations.euler_rates`) linearised in the
+(thesis (6.19), :func:`jaxnav.math.rotations.euler_rates`) linearised in the
 angles, with the gyro errors δω = ge − ω (ge = (1 + scale)·ω + bias, thesis
 §6.2.3) as input, give thesis (6.20): :func:`euler_error_matrices`,
 :func:`propagate_euler_error`.
@@ -65,7 +65,7 @@ tests that compare these curves with the INS are ``tests/test_ins_validation.py`
 Example (thesis (6.8) and Fig. 6.5: half a Schuler period after the start, a
 1e-4 m/s² accelerometer bias has put the position ≈ 130 m ahead):
 
-    >>> from jaxnav import earth
+    >>> from jaxnav.math import earth
     >>> g = earth.normal_gravity_mps2(0.0, 0.0)
     >>> T = schuler_period_s(g, earth.A_M)
     >>> round(float(T) / 60.0, 1)
@@ -82,7 +82,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import expm
 
-from jaxnav import earth
+from jaxnav.math import earth
 from jaxnav.nav.error_model import discretize
 from jaxnav.nav.strapdown import BaroGains
 from jaxnav.nav.strapdown import _check_shape, _f64  # shared argument checks
@@ -327,7 +327,7 @@ def cross_track_errors(
 def euler_error_matrices(roll_rad, pitch_rad, omega_lb_b_radps):
     """Linearised Euler-angle error equations, thesis (6.20).
 
-    Thesis (6.19) (:func:`jaxnav.rotations.euler_rates`), with ω = (P, Q, R):
+    Thesis (6.19) (:func:`jaxnav.math.rotations.euler_rates`), with ω = (P, Q, R):
 
         φ̇ = P + (Q sin φ + R cos φ) tan θ
         θ̇ = Q cos φ − R sin φ

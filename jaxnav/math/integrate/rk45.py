@@ -5,7 +5,7 @@ error estimate, seven stages of which the last is the first of the next step
 (FSAL, "first same as last"), so an accepted or rejected step costs six
 evaluations of ``fun``. No dense output: instead every :meth:`RK45.step` lands
 exactly on its end time (the last step is clipped to ``t1 − t`` and the time
-is set to ``t1`` exactly), which is what :func:`~jaxnav.integrate.solve` and
+is set to ``t1`` exactly), which is what :func:`~jaxnav.math.integrate.solve` and
 the closed loop's fixed major step need.
 
 Method (Dormand & Prince 1980; tableau of Hairer, Nørsett & Wanner, *Solving
@@ -78,7 +78,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxnav.integrate._base import as_time, flatten_field
+from jaxnav.math.integrate._base import as_time, flatten_field
 
 # Dormand–Prince 5(4) coefficients, Hairer, Nørsett & Wanner, Solving ODEs I,
 # §II.5, Table 5.2 (Dormand & Prince 1980).
@@ -228,8 +228,8 @@ class RK45:
 
     Example:
         >>> import jax.numpy as jnp
-        >>> from jaxnav.integrate import solve
-        >>> from jaxnav.integrate.rk45 import RK45
+        >>> from jaxnav.math.integrate import solve
+        >>> from jaxnav.math.integrate.rk45 import RK45
         >>> sol = solve(RK45(rtol=1e-10, atol=1e-12), lambda t, y, a: -y,
         ...             jnp.array([0.0, 1.0]), jnp.array(1.0))
         >>> bool(abs(sol.ys[-1] - jnp.exp(-1.0)) < 1e-9), bool(sol.state.t == 1.0)

@@ -4,11 +4,12 @@ A kinematic truth (:func:`jaxnav.nav.trajectory.generate`) supplies the true
 navigation state and the error-free held IMU samples. Each *draw* i
 
 1. takes the key ``k_i = fold_in(master, i)`` for its global index i
-   (``ARCHITECTURE.md``, "Randomness") and from it three sub-keys:
-   ``fold_in(k_i, 0)`` for the IMU error constants
-   (:func:`jaxnav.nav.imu.draw_imu_errors`), ``fold_in(k_i, 1)`` for the IMU
-   noise processes (:func:`jaxnav.nav.imu.imu_measure`) and
-   ``fold_in(k_i, 2)`` for the initial navigation error;
+   (``docs/architecture.md``, "Random streams") and from it, by
+   :func:`jaxnav.streams.fan_out`, three named sub-keys:
+   ``fold_in(k_i, DRAW_IMU_ERRORS)`` for the IMU error constants
+   (:func:`jaxnav.nav.imu.draw_imu_errors`), ``fold_in(k_i, DRAW_IMU_NOISE)``
+   for the IMU noise processes (:func:`jaxnav.nav.imu.imu_measure`) and
+   ``fold_in(k_i, DRAW_INITIAL_NAV)`` for the initial navigation error;
 2. starts the INS from the truth perturbed by an initial error
    δx0 = (δp_NED, δv_NED, ψ) with independent N(0, σ²) components,
 
@@ -42,50 +43,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import rotations
-from jaxnav.integrate import RK4
+from jaxnav.math import rotations
+from jaxnav import streams
+from jaxnav.math.integrate import RK4
 from jaxnav.nav import error_model, imu
-from jaxnav.nav.strapdown import NavErrors, NavState, _ins_field, nav_errors, renormalize, strapdown_step
+from jaxnav.nav.ins_draw import InsDrawSpec, check_ins_draw_spec, draw_initial_nav
+from jaxnav.nav.strapdown import NavErrors, NavState, _ins_field, nav_errors, strapdown_step
 from jaxnav.nav.trajectory import Trajectory
+from jaxnav._config import f64 as _f64
 
 __all__ = [
-    "InsDrawSpec",
     "InsDrawResult",
     "LinearErrorStatistics",
     "N_AUGMENTED_STATES",
-    "KEY_IMU_ERRORS",
-    "KEY_IMU_NOISE",
-    "KEY_INITIAL_NAV",
-    "draw_initial_nav",
     "run_ins_draws",
     "pooled_rms",
     "linear_error_statistics",
 ]
 
-KEY_IMU_ERRORS = 0
-"""Sub-key id (fold_in of the draw key) of the IMU error constants."""
-KEY_IMU_NOISE = 1
-"""Sub-key id of the IMU noise processes."""
-KEY_INITIAL_NAV = 2
-"""Sub-key id of the initial navigation error."""
-
-
-class InsDrawSpec(NamedTuple):
-    """What is random in one INS error draw.
-
-    Attributes:
-        imu: :class:`jaxnav.nav.imu.ImuErrorSpec` of the IMU (thesis §3.5).
-        pos_std_ned_m: (3,) std of the initial position error δp (north, east,
-            down) [m].
-        vel_std_ned_mps: (3,) std of the initial velocity error δv (NED) [m/s].
-        att_std_rad: (3,) std of the initial attitude error ψ (NED components,
-            Ĉ_bl = (I − [ψ×]) C_bl) [rad].
-    """
-
-    imu: imu.ImuErrorSpec
-    pos_std_ned_m: jax.Array
-    vel_std_ned_mps: jax.Array
-    att_std_rad: jax.Array
 
 
 class InsDrawResult(NamedTuple):
@@ -135,24 +110,6 @@ N_AUGMENTED_STATES = 33
 # ---------------------------------------------------------------------------
 # checks
 # ---------------------------------------------------------------------------
-
-
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.float64)
-
-
-def _check_spec(func: str, spec) -> InsDrawSpec:
-    if not isinstance(spec, InsDrawSpec):
-        raise ValueError(f"{func}: spec must be an InsDrawSpec, got {type(spec).__name__}")
-    if not isinstance(spec.imu, imu.ImuErrorSpec):
-        raise ValueError(f"{func}: spec.imu must be an ImuErrorSpec, got {type(spec.imu).__name__}")
-    out = []
-    for name in ("pos_std_ned_m", "vel_std_ned_mps", "att_std_rad"):
-        x = getattr(spec, name)
-        if jnp.shape(x) != (3,):
-            raise ValueError(f"{func}: spec.{name} must have shape (3,) (north, east, down), got {jnp.shape(x)}")
-        out.append(_f64(x))
-    return InsDrawSpec(spec.imu, *out)
 
 
 def _check_trajectory(func: str, trajectory) -> Trajectory:
@@ -209,38 +166,13 @@ def _truth_at(trajectory: Trajectory, idx) -> NavState:
 # ---------------------------------------------------------------------------
 
 
-def draw_initial_nav(nav_true: NavState, spec: InsDrawSpec, key) -> NavState:
-    """The initial INS state of one draw: the truth perturbed by a random initial error.
-
-        δx0 = σ ⊙ z,  z ~ N(0, I₉) from ``key``,  σ = (σ_p, σ_v, σ_ψ)
-        l̂ = l + δp_N/(R_N + h),  L̂ = L + δp_E/((R_E + h) cos l),  ĥ = h − δp_D
-        v̂ = v + δv,  Ĉ_bl = orth((I − [ψ×]) C_bl)
-
-    (:func:`jaxnav.nav.error_model.perturb_nav`, the inverse of
-    :func:`jaxnav.nav.strapdown.nav_errors`; ``orth`` the Gram–Schmidt step of
-    thesis §2.1.3, which changes ψ only at second order.)
-
-    Args:
-        nav_true: true :class:`~jaxnav.nav.strapdown.NavState` at t = 0.
-        spec: :class:`InsDrawSpec` (initial error stds).
-        key: PRNG key of the initial error (the draw key's sub-key 2).
-
-    Returns:
-        the perturbed, orthonormal :class:`~jaxnav.nav.strapdown.NavState`.
-    """
-    spec = _check_spec("draw_initial_nav", spec)
-    sigma = jnp.concatenate([spec.pos_std_ned_m, spec.vel_std_ned_mps, spec.att_std_rad])
-    z = jax.random.normal(key, (9,), dtype=jnp.float64)
-    return renormalize(error_model.perturb_nav(nav_true, sigma * z))
-
-
 def _one_draw(draw_index, master_key, trajectory: Trajectory, spec: InsDrawSpec, decimate: int, solver):
     """Logged NavErrors (n_log, 3) of draw ``draw_index``."""
-    key = jax.random.fold_in(master_key, draw_index)
-    errors = imu.draw_imu_errors(jax.random.fold_in(key, KEY_IMU_ERRORS), spec.imu)
-    noise_key = jax.random.fold_in(key, KEY_IMU_NOISE)
+    keys = streams.fan_out(master_key, draw_index)
+    errors = imu.draw_imu_errors(keys.imu_errors, spec.imu)
+    noise_key = keys.imu_noise
     gm0 = imu.init_imu_noise_state(errors, noise_key)
-    nav0 = draw_initial_nav(_truth_at(trajectory, 0), spec, jax.random.fold_in(key, KEY_INITIAL_NAV))
+    nav0 = draw_initial_nav(_truth_at(trajectory, 0), spec, keys.initial_nav)
     dt = _sample_dt(trajectory)
     n = trajectory.f_b_mps2.shape[0]
     solver_state0 = solver.init(
@@ -338,7 +270,7 @@ def run_ins_draws(
         x̂_{k+1}  = strapdown step of thesis (2.6)/(2.7)/(2.15) driven by
                      (f̃_k, ω̃_k), then re-orthonormalisation (thesis §2.1.3)
 
-    from x̂_0 of :func:`draw_initial_nav`, and logs
+    from x̂_0 of :func:`jaxnav.nav.ins_draw.draw_initial_nav`, and logs
     e = ``nav_errors(x̂, x_true)`` (INS minus truth: δp_NED, δv_NED, ψ) at
     t = j·decimate·T. All draws run as one ``jax.jit(jax.vmap(...))``; the
     compiled program is cached per (trajectory shape, n_draws, decimate,
@@ -350,13 +282,13 @@ def run_ins_draws(
         trajectory: :class:`jaxnav.nav.trajectory.Trajectory` (truth states
             ``nav`` at t_k and held ideal samples ``f_b_mps2``,
             ``omega_ib_b_radps``; the sample time T is t_1 − t_0).
-        spec: :class:`InsDrawSpec`.
+        spec: :class:`jaxnav.nav.ins_draw.InsDrawSpec`.
         key: master PRNG key.
         n_draws: number of draws in this call (Python int ≥ 1).
         decimate: log every ``decimate``-th sample (Python int ≥ 1 dividing N).
         draw_offset: global index of this call's first draw (int ≥ 0; not
             static, changing it does not recompile).
-        solver: a :mod:`jaxnav.integrate` solver; default ``RK4()``.
+        solver: a :mod:`jaxnav.math.integrate` solver; default ``RK4()``.
         keep_errors: static; return per-draw errors (True) or only the RMS.
         sharding: optional ``jax.sharding.NamedSharding`` of the draw axis
             (e.g. ``NamedSharding(mesh, PartitionSpec('batch'))`` on
@@ -375,7 +307,7 @@ def run_ins_draws(
     """
     func = "run_ins_draws"
     trajectory = _check_trajectory(func, trajectory)
-    spec = _check_spec(func, spec)
+    spec = check_ins_draw_spec(func, spec)
     n_draws = _check_int(func, "n_draws", n_draws, 1)
     draw_offset = _check_int(func, "draw_offset", draw_offset, 0)
     decimate = _check_decimate(func, decimate, trajectory.f_b_mps2.shape[0])
@@ -528,7 +460,7 @@ def linear_error_statistics(
 
     Args:
         trajectory: :class:`jaxnav.nav.trajectory.Trajectory`.
-        spec: :class:`InsDrawSpec`.
+        spec: :class:`jaxnav.nav.ins_draw.InsDrawSpec`.
         decimate: log every ``decimate``-th sample (Python int ≥ 1 dividing N).
         stride: samples per propagation interval (Python int ≥ 1 dividing
             ``decimate``); 1 propagates sample by sample.
@@ -538,7 +470,7 @@ def linear_error_statistics(
     """
     func = "linear_error_statistics"
     trajectory = _check_trajectory(func, trajectory)
-    spec = _check_spec(func, spec)
+    spec = check_ins_draw_spec(func, spec)
     n = trajectory.f_b_mps2.shape[0]
     decimate = _check_decimate(func, decimate, n)
     stride = _check_int(func, "stride", stride, 1)

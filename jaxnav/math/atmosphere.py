@@ -65,7 +65,7 @@ derivative is the upper layer's one-sided derivative.
 
 Example:
     >>> import jax.numpy as jnp
-    >>> from jaxnav.atmosphere import standard_atmosphere
+    >>> from jaxnav.math.atmosphere import standard_atmosphere
     >>> atm = standard_atmosphere(jnp.array(11000.0))
     >>> print(f"{float(atm.temperature_K):.3f} K, {float(atm.pressure_Pa):.0f} Pa")
     216.774 K, 22700 Pa

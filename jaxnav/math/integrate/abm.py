@@ -1,6 +1,6 @@
 r"""Adams–Bashforth–Moulton predictor–corrector integrators.
 
-Two solvers behind the protocol of :mod:`jaxnav.integrate._base`:
+Two solvers behind the protocol of :mod:`jaxnav.math.integrate._base`:
 
 * :class:`ABM4` — fixed step, order 4, PECE.
 * :class:`ABMVar` — variable step *and* variable order PECE in the spirit of
@@ -133,7 +133,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav.integrate._base import as_time, flatten_field
+from jaxnav.math.integrate._base import as_time, flatten_field
 
 _EPS = float(np.finfo(np.float64).eps)
 

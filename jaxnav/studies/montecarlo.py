@@ -21,7 +21,15 @@ error estimates. :func:`run_study` does the same for a
   ``process_count``, by default those of ``jax.distributed`` — processes on
   several hosts with a shared file system): process p computes the chunks
   c with c mod P = p, and whichever process finds every chunk present
-  writes the result;
+  writes the result; independently started processes (each with
+  ``process_count`` 1) on one folder share its chunks through **claims**: a
+  process computes chunk c only after creating ``claims/claim_<c>.json``
+  with ``O_CREAT | O_EXCL`` (holding its pid, host and start time); a claim
+  whose owner is gone (same host, no such pid) or that is older than
+  ``claim_timeout_s`` is stale and taken over, so no chunk is computed twice
+  by live processes;
+* a chunk file that cannot be read back whole (truncated, corrupt, wrong
+  draws) is named in a :class:`RuntimeWarning` and computed again;
 * the statistics are accumulated on the host over the draws **in global
   index order** with Welford's update (one draw at a time), so they are the
   same to the last bit whatever the device count, chunk size, process count
@@ -53,17 +61,29 @@ import os
 import sys
 import tempfile
 import time
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxnav import _files
+from jaxnav.studies.setup import closed_loop_setup
+
 __all__ = [
     "DEFAULT_VARIABLES",
     "FAILURE_FLAGS",
+    "ROUTE_END_TIME_S",
+    "ASSUMED_STEPS_PER_S",
+    "CHECKPOINT_S",
+    "check_writable_folder",
+    "default_chunk_size",
+    "flight_time_s",
+    "identical_draws_reason",
     "StudyResult",
     "enable_compilation_cache",
+    "StudyPlan",
+    "study_plan",
     "run_study",
     "linear_prediction",
     "load_result",
@@ -82,6 +102,16 @@ NOTED_FLAGS = ("envelope_exit", "circling", "finished")
 _FORMAT_VERSION = 1
 #: Draws per compiled vmapped call (see :func:`run_study`'s ``lanes``).
 DEFAULT_LANES = 64
+#: Flight time [s] of a scenario whose ``simulation.max_time_s`` is −1 ("until the end of the
+#: route") when no time is given (:func:`flight_time_s`).
+ROUTE_END_TIME_S = 600.0
+#: Assumed closed-loop throughput per device [trajectory-steps/s] for the default chunk size:
+#: 64 lanes on one CPU core measured 0.11 M (benchmarks/RESULTS.md); faster devices just checkpoint more often.
+ASSUMED_STEPS_PER_S = 1.0e5
+#: Wanted time between checkpoints (chunk files) of the default chunk size [s].
+CHECKPOINT_S = 60.0
+#: A claim older than this is stale whoever holds it [s] (:func:`run_study`'s ``claim_timeout_s``).
+CLAIM_TIMEOUT_S = 3600.0
 
 
 # ---------------------------------------------------------------------------
@@ -94,13 +124,13 @@ class StudyResult:
     """Statistics of a Monte Carlo study (host NumPy arrays).
 
     Attributes:
-        time_s: (n_log,) logged times [s].
+        time_s: (n_log + 1,) logged times [s], t = 0 first (:func:`jaxnav.sim.simulate`).
         variables: names of the exported variables (units in :data:`jaxnav.sim.LOG_UNITS`;
             ``ins_horiz_err_m`` in m).
-        rms, mean, std, max_abs: name → (n_log, *shape) statistics over the
+        rms, mean, std, max_abs: name → (n_log + 1, *shape) statistics over the
             used draws (std: sample standard deviation, ddof = 1).
         percentiles: the percentile levels [%].
-        pct: name → (len(percentiles), n_log, *shape).
+        pct: name → (len(percentiles), n_log + 1, *shape).
         final: name → (n_draws, *shape) every draw's value at the last logged time
             (failed draws included, see ``used``).
         used: (n_draws,) bool, draw entered the statistics.
@@ -108,6 +138,9 @@ class StudyResult:
         failed: list of dicts {"draw", "seed", "reasons"} of the excluded draws.
         n_draws, n_used: counts; seed: the master seed.
         scenario: the scenario's name.
+        identical_reason: why every draw flies with the same errors (the study
+            was forced, see :func:`identical_draws_reason`), or None.
+        time_note: how the flight time was chosen (:func:`flight_time_s`), or "".
     """
 
     time_s: np.ndarray
@@ -126,11 +159,18 @@ class StudyResult:
     n_used: int
     seed: int
     scenario: str
+    identical_reason: str | None = None
+    time_note: str = ""
 
     def summary(self) -> str:
-        """A few lines of text: counts, failures and the final RMS errors."""
+        """A few lines of text: counts, failures, the flight time's origin and the final RMS errors."""
         lines = [f"Monte Carlo study of '{self.scenario}': {self.n_draws} draws (seed {self.seed}), "
                  f"{self.n_used} in the statistics, {self.n_draws - self.n_used} failed"]
+        if self.time_note:
+            lines.append(f"  flight time {self.time_note}")
+        if self.identical_reason:
+            lines.append(f"  all draws are identical because {self.identical_reason}: the spread (std) is 0 "
+                         "and the RMS is one flight's error")
         for name in FAILURE_FLAGS + NOTED_FLAGS:
             lines.append(f"  {name}: {int(self.flags[name].sum())}")
         if self.failed:
@@ -167,23 +207,7 @@ def enable_compilation_cache(path: str | None = None) -> str:
 
 
 def _atomic_savez(path: str, **arrays) -> None:
-    folder = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".npz", dir=folder)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def _atomic_write_text(path: str, text: str) -> None:
-    folder = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".txt", dir=folder)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    _files.atomic_write(path, lambda tmp: np.savez(tmp, **arrays))
 
 
 def _create_text_exclusive(path: str, text: str) -> bool:
@@ -257,14 +281,232 @@ def _check_positive_int(name: str, value, minimum: int = 1) -> int:
     return int(value)
 
 
-def _default_chunk(n_draws: int, n_log: int, quantum: int, memory_bytes: float) -> int:
-    # per draw: the vmapped closed-loop state and step temporaries (≈ 0.2 MB measured order),
-    # plus its logs on the device and on the host
-    per_draw = 0.25e6 + 3 * 8 * n_log * 12
-    c = int(memory_bytes // per_draw)
-    c = max(quantum, min(c, 4096))
+def flight_time_s(scenario, max_time_s: float | None = None) -> tuple[float, str]:
+    """The flight time of a run or study of ``scenario``, and a note saying where it comes from.
+
+    The one rule (used by :func:`run_study` and ``jaxnav run``): a given
+    ``max_time_s`` wins; else the scenario's ``simulation.max_time_s``; a
+    scenario value of −1 ("until the end of the route", thesis App. B §3.4)
+    becomes :data:`ROUTE_END_TIME_S` = 600 s, since a compiled flight has a
+    fixed number of steps (a flight that finishes its route earlier stops
+    integrating, ``health.finished``, and logs its final state to the end).
+
+    Args:
+        scenario: a :class:`jaxnav.scenario.Scenario`.
+        max_time_s: the time asked for [s] (finite, > 0), or None.
+
+    Returns:
+        (seconds, note), e.g. ``(600.0, "600 s: the scenario's max_time_s is -1 (until route end) and no time
+        was given")``.
+
+    Raises:
+        ValueError: for a ``max_time_s`` that is not a finite number > 0.
+    """
+    if max_time_s is not None:
+        if isinstance(max_time_s, bool) or not isinstance(max_time_s, (int, float, np.floating, np.integer)) \
+                or not (math.isfinite(float(max_time_s)) and float(max_time_s) > 0.0):
+            raise ValueError(f"max_time_s must be a finite number of seconds > 0, got {max_time_s!r}")
+        return float(max_time_s), f"{float(max_time_s):g} s: given"
+    mt = float(scenario.simulation.max_time_s)
+    if mt <= 0.0:
+        return ROUTE_END_TIME_S, (f"{ROUTE_END_TIME_S:g} s: the scenario's max_time_s is -1 (until route end) and "
+                                  f"no time was given (a compiled flight needs a length; {ROUTE_END_TIME_S:g} s is "
+                                  "jaxnav's default)")
+    return mt, f"{mt:g} s: the scenario's simulation.max_time_s"
+
+
+def _all_zero(*arrays) -> bool:
+    return all(np.all(np.asarray(a, dtype=np.float64) == 0.0) for a in arrays)
+
+
+def identical_draws_reason(scenario) -> str | None:
+    """Why every draw of a study of ``scenario`` would fly with the same errors, or None when they differ.
+
+    A draw's randomness enters only through the external INS (jaxnav.sim.draw_inputs):
+    the IMU's drawn errors (misalignment, scale factor, bias: their std) and
+    noise processes (white noise, bias instability, random walk: their
+    densities), the initial INS error (its std) and, with baro aiding, the
+    barometer's drawn errors and noise. The draws are identical when the
+    external INS is off, or when all of these are zero.
+
+    Args:
+        scenario: a :class:`jaxnav.scenario.Scenario`.
+
+    Returns:
+        a sentence fragment ("the external INS is off (simulation.subsystems.external_ins = false)"), or None.
+    """
+    sub = scenario.simulation.subsystems
+    if not sub.external_ins:
+        return "the external INS is off (simulation.subsystems.external_ins = false), so no draw has sensor errors"
+    imu = scenario.imu_spec()
+    drawn = [imu.accel_misalignment_rad, imu.gyro_misalignment_rad, imu.accel_scale_factor, imu.gyro_scale_factor,
+             imu.accel_bias_mps2, imu.gyro_bias_radps]  # fmt: skip
+    noise = [imu.accel_noise_density_mps2_rthz, imu.gyro_noise_density_radps_rthz, imu.accel_gm_std_mps2,
+             imu.gyro_gm_std_radps, imu.accel_rw_density_mps3_rthz, imu.gyro_rw_density_radps2_rthz]  # fmt: skip
+    ini = scenario.ins_error_spec()
+    parts = [m.std for m in drawn] + noise + [ini.pos_ned_m.std, ini.vel_ned_mps.std, ini.psi_rad.std]
+    what = "every IMU error std, IMU noise density and initial INS error std is zero"
+    if sub.baro_aiding:
+        b = scenario.baro_spec()
+        parts += [b.pressure_bias_Pa.std, b.scale_factor.std, b.alt_bias_m.std, b.noise_std_m]
+        what = "every IMU error std, IMU noise density, initial INS error std and barometer std is zero"
+    if _all_zero(*parts):
+        return f"{what} (sensors.imu, initial_ins_errors{', sensors.baro' if sub.baro_aiding else ''})"
+    return None
+
+
+def default_chunk_size(n_draws: int, n_steps: int, quantum: int, memory_bytes: float = 1.0e9, n_devices: int = 1,
+                       steps_per_s: float = ASSUMED_STEPS_PER_S, checkpoint_s: float = CHECKPOINT_S) -> int:
+    """The default chunk size: a checkpoint about every ``checkpoint_s``, several chunks, within memory.
+
+    Rule (each step rounded to a multiple of ``quantum`` = lanes × devices, at least one quantum):
+
+    1. time: c₁ = ⌊checkpoint_s · steps_per_s · n_devices / n_steps⌋ draws, what the devices fly in
+       ``checkpoint_s`` at the assumed throughput :data:`ASSUMED_STEPS_PER_S` per device
+       (``n_steps`` major steps per draw);
+    2. several chunks: c₂ = ⌈n_draws / 4⌉, so a study has about four or more chunks (progress and
+       resume in steps), when n_draws allows;
+    3. memory: c₃ = ⌊memory_bytes / per-draw bytes⌋ (≈ 0.25 MB of vmapped state plus three copies
+       of the logs), at most 4096;
+    4. c = min(c₁, c₂, c₃) rounded down to a multiple of ``quantum`` (at least ``quantum``), and at
+       most the draws rounded up to a quantum.
+
+    Args:
+        n_draws: draws of the study; n_steps: major steps per draw; quantum: lanes × devices;
+        memory_bytes: memory budget; n_devices: devices flying at once.
+
+    Returns:
+        draws per chunk, a multiple of ``quantum``.
+    """
+    n_log_guess = max(1, n_steps // 100)
+    per_draw = 0.25e6 + 3 * 8 * n_log_guess * 12
+    c_time = int(checkpoint_s * steps_per_s * max(1, n_devices) // max(1, n_steps))
+    c_parts = -(-n_draws // 4)
+    c_mem = min(int(memory_bytes // per_draw), 4096)
+    c = min(c_time, c_parts, c_mem)
     c -= c % quantum
     return max(quantum, min(c, -(-n_draws // quantum) * quantum))
+
+
+def _default_chunk(n_draws: int, n_log: int, quantum: int, memory_bytes: float) -> int:
+    """Former memory-only rule (kept for callers): :func:`default_chunk_size` with 100 steps per logged time."""
+    return default_chunk_size(n_draws, 100 * n_log, quantum, memory_bytes)
+
+
+def check_writable_folder(folder: str, what: str = "output folder") -> str:
+    """Create ``folder`` (and parents) and prove it writable by creating and removing a temporary file.
+
+    Raises:
+        ValueError: naming the folder, when it is a file, cannot be created or is not writable.
+    """
+    folder = os.fspath(folder)
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise ValueError(f"{what} {folder!r} is a file, not a folder; allowed: a folder path (created if missing)")
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".write_test_", dir=folder)
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as exc:
+        raise ValueError(f"{what} {folder!r} is not writable: {exc.strerror or exc}") from None
+    return folder
+
+
+# --- chunk files and claims -------------------------------------------------
+
+
+def _chunk_problem(path: str, lo: int, hi: int, variables) -> str | None:
+    """None when ``path`` reads back whole as the chunk of draws lo … hi−1; else what is wrong."""
+    try:
+        with np.load(path) as z:
+            draw = z["draw"]
+            if not np.array_equal(draw, np.arange(lo, hi)):
+                return f"holds draws {draw[:1].tolist()}…{draw[-1:].tolist()}, expected {lo}…{hi - 1}"
+            z["time_s"]
+            for k in variables:
+                if z[f"var__{k}"].shape[0] != hi - lo:
+                    return f"var__{k} has {z[f'var__{k}'].shape[0]} rows, expected {hi - lo}"
+            for k in FAILURE_FLAGS + NOTED_FLAGS:
+                z[f"flag__{k}"]
+    except Exception as exc:  # noqa: BLE001 — any unreadable file is a corrupt chunk
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def _host() -> str:
+    import socket
+
+    return socket.gethostname()
+
+
+def _claim_is_stale(path: str, timeout_s: float) -> tuple[bool, str]:
+    """(stale, content) of an existing claim: owner on this host gone, or older than ``timeout_s``."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        age = time.time() - os.stat(path).st_mtime
+    except FileNotFoundError:
+        return False, ""
+    try:
+        info = json.loads(text)
+    except ValueError:  # being written right now, or a writer died mid-write: stale only once old
+        return age > min(timeout_s, 60.0), text
+    if age > timeout_s:
+        return True, text
+    if info.get("host") == _host():
+        pid = int(info.get("pid", -1))
+        if pid == os.getpid():
+            return True, text  # this process' own leftover (an interrupted earlier call)
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True, text
+        except (PermissionError, OSError):
+            return False, text
+    return False, text
+
+
+def _try_claim(path: str, timeout_s: float) -> bool:
+    """Create the claim file ``path`` exclusively (O_CREAT | O_EXCL); take over a stale one. True when claimed."""
+    content = json.dumps(dict(pid=os.getpid(), host=_host(), time=time.time()))
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            stale, seen = _claim_is_stale(path, timeout_s)
+            if not stale:
+                return False
+            # take over: move the stale claim aside (one process wins the rename), check it was the stale one
+            aside = f"{path}.stale.{os.getpid()}.{time.monotonic_ns()}"
+            try:
+                os.rename(path, aside)
+            except FileNotFoundError:
+                continue
+            try:
+                with open(aside, encoding="utf-8") as fh:
+                    moved = fh.read()
+            except OSError:
+                moved = seen
+            if moved != seen:  # another process' fresh claim: give it back, leave the chunk to it
+                try:
+                    os.link(aside, path)
+                except OSError:
+                    pass
+                os.remove(aside)
+                return False
+            os.remove(aside)
+            continue
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(content)
+        return True
+    return False
+
+
+def _release(path: str) -> None:
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass
 
 
 # ---------------------------------------------------------------------------
@@ -359,9 +601,101 @@ def _manifest(scenario, n_draws, chunk_size, n_log, decimate, variables, seed, l
     )
 
 
+class StudyPlan(NamedTuple):
+    """What a study of a scenario will compute, resolved from the scenario and the arguments (:func:`study_plan`).
+
+    Attributes:
+        n_draws: number of draws N (argument, else ``montecarlo.draws``).
+        seed: master seed (argument, else ``montecarlo.seed``).
+        max_time_s: flight time [s] (:func:`flight_time_s`).
+        time_note: why that flight time ("" when given explicitly).
+        decimate: major steps per logged sample of a flight.
+        stat_decimation: logged samples per statistics sample (argument, else ``montecarlo.decimation``).
+        log_every: major steps per statistics sample, ``decimate · stat_decimation``.
+        n_log: statistics intervals (rows n_log + 1, t = 0 first).
+        chunk_size: draws per chunk file: the argument, else the study folder's
+            (``previous_chunk_size``), else ``montecarlo.chunk_size``, else
+            :func:`default_chunk_size`.
+        lanes: draws per compiled call.
+        major_step_s: the scenario's major step T [s].
+    """
+
+    n_draws: int
+    seed: int
+    max_time_s: float
+    time_note: str
+    decimate: int
+    stat_decimation: int
+    log_every: int
+    n_log: int
+    chunk_size: int
+    lanes: int
+    major_step_s: float
+
+
+def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None = None, decimate: int = 100,
+               chunk_size: int | None = None, lanes: int = DEFAULT_LANES, n_devices: int = 1, seed: int | None = None,
+               stat_decimation: int | None = None, memory_bytes: float = 1.0e9,
+               previous_chunk_size: int | None = None) -> StudyPlan:
+    """Resolve a study's settings from the scenario's ``[montecarlo]`` and ``[simulation]`` sections and the arguments.
+
+    The one place where ``montecarlo.draws``, ``seed``, ``chunk_size``,
+    ``decimation`` and ``simulation.max_time_s`` become numbers: an argument
+    given wins over the scenario's value. Nothing is flown or written.
+
+    Args:
+        scenario: a :class:`jaxnav.scenario.Scenario`.
+        n_draws, max_time_s, decimate, chunk_size, lanes, seed, stat_decimation,
+            memory_bytes: as :func:`run_study`.
+        n_devices: devices the draws are sharded over (the default chunk is a
+            multiple of ``lanes · n_devices``).
+        previous_chunk_size: the chunk size of a study folder being resumed.
+
+    Returns:
+        :class:`StudyPlan`.
+
+    Raises:
+        ValueError: naming the argument or scenario field that is out of range.
+    """
+    if not hasattr(scenario, "initial_state_si"):
+        raise ValueError(f"study_plan: scenario must be a jaxnav.scenario.Scenario, got {type(scenario).__name__}")
+    mc = scenario.montecarlo
+    n_draws = _check_positive_int("n_draws", int(mc.draws) if n_draws is None else n_draws)
+    decimate = _check_positive_int("decimate", decimate)
+    lanes = _check_positive_int("lanes", lanes)
+    n_devices = _check_positive_int("n_devices", n_devices)
+    stat_dec = _check_positive_int("stat_decimation", int(mc.decimation) if stat_decimation is None else stat_decimation)
+    seed = int(mc.seed) if seed is None else _check_positive_int("seed", seed, 0)
+    if chunk_size is not None:
+        chunk_size = _check_positive_int("chunk_size", chunk_size)
+        if chunk_size % lanes:
+            raise ValueError(f"run_study: chunk_size = {chunk_size} must be a multiple of lanes = {lanes}")
+    T = float(scenario.simulation.major_step_s)
+    try:
+        max_time_s, time_note = flight_time_s(scenario, max_time_s)
+    except ValueError as exc:
+        raise ValueError(f"run_study: {exc}") from None
+    log_every = decimate * stat_dec
+    n_log = int(math.floor(max_time_s / (log_every * T) + 1e-9))
+    if n_log < 1:
+        raise ValueError(f"run_study: max_time_s = {max_time_s} s is shorter than one logged step "
+                         f"({decimate} x {stat_dec} x {T} s)")  # fmt: skip
+    if chunk_size is None and previous_chunk_size:
+        chunk_size = int(previous_chunk_size)
+    if chunk_size is None and mc.chunk_size is not None:
+        chunk_size = int(mc.chunk_size)
+        if chunk_size % lanes:
+            raise ValueError(f"run_study: the scenario's montecarlo.chunk_size = {chunk_size} must be a multiple of "
+                             f"lanes = {lanes}; allowed: multiples of {lanes}, or leave it out for the automatic size")  # fmt: skip
+    if chunk_size is None:
+        chunk_size = default_chunk_size(n_draws, n_log * log_every, lanes * n_devices, memory_bytes, n_devices)
+    return StudyPlan(n_draws, seed, float(max_time_s), time_note, decimate, stat_dec, log_every, n_log, chunk_size,
+                     lanes, T)  # fmt: skip
+
+
 def run_study(
     scenario,
-    n_draws: int,
+    n_draws: int | None,
     out_dir: str,
     *,
     max_time_s: float | None = None,
@@ -377,20 +711,26 @@ def run_study(
     max_chunks: int | None = None,
     progress: bool | None = None,
     memory_bytes: float = 1.0e9,
+    stat_decimation: int | None = None,
+    force: bool = False,
+    claim_timeout_s: float = CLAIM_TIMEOUT_S,
 ) -> StudyResult | None:
     """Fly ``n_draws`` randomised draws of a scenario and collect the error statistics (thesis App. B §4.2).
 
     Args:
         scenario: a :class:`jaxnav.scenario.Scenario`.
-        n_draws: number of draws N ≥ 1 (draw indices 0 … N−1).
-        out_dir: study folder (created): ``manifest.json``, ``chunks/``, and at
-            the end ``result.npz`` and ``summary.txt``. Re-running with the same
-            arguments resumes from the chunks already there.
-        max_time_s: flight time [s] (default: the scenario's ``max_time_s``,
-            or 600 s when that is "until the end of the route").
+        n_draws: number of draws N ≥ 1 (draw indices 0 … N−1); None: the scenario's ``montecarlo.draws``.
+        out_dir: study folder (created): ``manifest.json``, ``chunks/``,
+            ``claims/``, and at the end ``result.npz`` and ``summary.txt``.
+            Re-running with the same arguments resumes from the chunks already there.
+        max_time_s: flight time [s], finite and > 0 (default: :func:`flight_time_s`: the
+            scenario's ``max_time_s``, or 600 s when that is "until the end of the route").
         decimate: major steps per logged time (default 100: 1 s at T = 0.01 s).
         chunk_size: draws per chunk (one file, one step of resume), a multiple
-            of ``lanes`` (default from ``memory_bytes``).
+            of ``lanes``. Default: the folder's own (a resumed study), else the
+            scenario's ``montecarlo.chunk_size`` when it sets one, else
+            :func:`default_chunk_size` (a checkpoint about every minute, about
+            four or more chunks, within ``memory_bytes``).
         lanes: draws per compiled vmapped call (default :data:`DEFAULT_LANES`);
             results are bit-identical across device counts, chunk sizes and
             process counts for the same ``lanes``. On several CPU devices
@@ -407,22 +747,31 @@ def run_study(
             budget; the rest on the next call).
         progress: progress line on stderr (default: only on a terminal).
         memory_bytes: memory budget for the default chunk size [bytes].
+        stat_decimation: statistics are kept every this many logged samples
+            (default the scenario's ``montecarlo.decimation``, thesis batchsim's
+            ``dec_rate``): the statistics' time step is ``decimate ·
+            stat_decimation`` major steps. Only the kept samples are computed
+            into the log, so it also shrinks the chunk files and host memory.
+        force: run a study whose draws are all identical
+            (:func:`identical_draws_reason`); its summary says so.
+        claim_timeout_s: a chunk claim older than this [s] is stale and taken over.
 
     Returns:
         :class:`StudyResult` once every chunk is done, else None (other
         processes' chunks, or ``max_chunks``, still to come).
 
     Raises:
-        ValueError: for bad arguments, or a study folder made with other
-            arguments (scenario, N, chunking, times, variables or seed).
+        ValueError: for bad arguments (before anything is created), an unwritable
+            or file ``out_dir``, identical draws without ``force``, or a study
+            folder made with other arguments (scenario, N, chunking, times,
+            variables or seed).
         KeyboardInterrupt: passed on after the completed chunks are safe.
     """
     from jaxnav import sim
 
     if not hasattr(scenario, "initial_state_si"):
         raise ValueError(f"run_study: scenario must be a jaxnav.scenario.Scenario, got {type(scenario).__name__}")
-    n_draws = _check_positive_int("n_draws", n_draws)
-    decimate = _check_positive_int("decimate", decimate)
+    lanes = _check_positive_int("lanes", lanes)
     process_count = _check_positive_int("process_count", jax.process_count() if process_count is None else process_count)
     process_index = _check_positive_int("process_index", jax.process_index() if process_index is None else process_index, 0)
     if process_index >= process_count:
@@ -434,33 +783,40 @@ def run_study(
     percentiles = tuple(float(p) for p in percentiles)
     if any(not (0.0 <= p <= 100.0) for p in percentiles):
         raise ValueError(f"run_study: percentiles must lie in [0, 100], got {percentiles}")
-    seed = int(scenario.montecarlo.seed) if seed is None else _check_positive_int("seed", seed, 0)
+    if not (isinstance(claim_timeout_s, (int, float)) and claim_timeout_s > 0):
+        raise ValueError(f"run_study: claim_timeout_s must be a number of seconds > 0, got {claim_timeout_s!r}")
+    if max_chunks is not None:
+        max_chunks = _check_positive_int("max_chunks", max_chunks, 0)
     devices = list(jax.local_devices() if devices is None else devices)
     n_dev = len(devices)
+    # the arguments' own ranges first (before the folder is looked at)
+    study_plan(scenario, n_draws, max_time_s=max_time_s, decimate=decimate, chunk_size=chunk_size, lanes=lanes,
+               n_devices=n_dev, seed=seed, stat_decimation=stat_decimation, memory_bytes=memory_bytes)  # fmt: skip
+    n_draws = int(scenario.montecarlo.draws) if n_draws is None else n_draws
+    identical = identical_draws_reason(scenario) if n_draws > 1 else None
+    if identical and not force:
+        raise ValueError(
+            f"run_study: all {n_draws} draws of scenario {scenario.name!r} would be identical because {identical}; "
+            "the study would report a spread of 0. Give the sensors random errors, or force=True "
+            "(jaxnav montecarlo --force) to run it anyway"
+        )
 
-    setup = sim.setup_from_scenario(scenario)
-    T = setup.config.dt_s
-    if max_time_s is None:
-        mt = float(scenario.simulation.max_time_s)
-        max_time_s = 600.0 if mt <= 0 else mt
-    if not (isinstance(max_time_s, (int, float)) and max_time_s > 0):
-        raise ValueError(f"run_study: max_time_s must be a positive number of seconds, got {max_time_s!r}")
-    n_log = int(math.floor(max_time_s / (decimate * T) + 1e-9))
-    if n_log < 1:
-        raise ValueError(f"run_study: max_time_s = {max_time_s} s is shorter than one logged step ({decimate} x {T} s)")
-
-    os.makedirs(os.path.join(out_dir, "chunks"), exist_ok=True)
     man_path = os.path.join(out_dir, "manifest.json")
-    old = _read_manifest(man_path)
-    if old is not None and chunk_size is None:
-        chunk_size = int(old.get("chunk_size", 0)) or None
-    if chunk_size is None:
-        chunk_size = _default_chunk(n_draws, n_log, lanes * n_dev, memory_bytes)
-    chunk_size = _check_positive_int("chunk_size", chunk_size)
-    lanes = _check_positive_int("lanes", lanes)
-    if chunk_size % lanes:
-        raise ValueError(f"run_study: chunk_size = {chunk_size} must be a multiple of lanes = {lanes}")
-    manifest = _manifest(scenario, n_draws, chunk_size, n_log, decimate, variables, seed, lanes)
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ValueError(f"run_study: out_dir {out_dir!r} is a file; allowed: a folder (created if missing)")
+    try:
+        old = _read_manifest(man_path)
+    except ValueError as exc:
+        raise ValueError(f"run_study: {man_path!r} is not a readable study manifest ({exc}); use a new folder") from None
+    plan = study_plan(scenario, n_draws, max_time_s=max_time_s, decimate=decimate, chunk_size=chunk_size, lanes=lanes,
+                      n_devices=n_dev, seed=seed, stat_decimation=stat_decimation, memory_bytes=memory_bytes,
+                      previous_chunk_size=None if old is None else old.get("chunk_size"))  # fmt: skip
+    seed, max_time_s, time_note = plan.seed, plan.max_time_s, plan.time_note
+    log_every, n_log, chunk_size = plan.log_every, plan.n_log, plan.chunk_size
+    setup = closed_loop_setup(scenario)
+    for sub in ("", "chunks", "claims"):
+        check_writable_folder(os.path.join(out_dir, sub), "run_study: study folder")
+    manifest = _manifest(scenario, n_draws, chunk_size, n_log, log_every, variables, seed, lanes)
     if old is None and not _create_text_exclusive(man_path, json.dumps(manifest, indent=1)):
         old = _read_manifest(man_path)  # another process sharing the folder wrote it first
     if old is not None:
@@ -474,33 +830,66 @@ def run_study(
 
     n_chunks = -(-n_draws // chunk_size)
     chunk_path = lambda c: os.path.join(out_dir, "chunks", f"chunk_{c:06d}.npz")  # noqa: E731
-    mine = [c for c in range(n_chunks) if c % process_count == process_index and not os.path.exists(chunk_path(c))]
-    if max_chunks is not None:
-        mine = mine[: _check_positive_int("max_chunks", max_chunks, 0)]
+    claim_path = lambda c: os.path.join(out_dir, "claims", f"claim_{c:06d}.json")  # noqa: E731
+    bounds = lambda c: (c * chunk_size, min((c + 1) * chunk_size, n_draws))  # noqa: E731
+    checked: dict = {}  # chunk → (size, mtime_ns) of the file found whole
 
+    def chunk_ok(c: int, warn: bool = True) -> bool:
+        path = chunk_path(c)
+        try:
+            st = os.stat(path)
+        except FileNotFoundError:
+            return False
+        if checked.get(c) == (st.st_size, st.st_mtime_ns):
+            return True
+        problem = _chunk_problem(path, *bounds(c), variables)
+        if problem is None:
+            checked[c] = (st.st_size, st.st_mtime_ns)
+            return True
+        if warn:
+            import warnings
+
+            warnings.warn(f"run_study: chunk file {path!r} is corrupt ({problem}); its draws are computed again",
+                          RuntimeWarning, stacklevel=3)  # fmt: skip
+        return False
+
+    mine = [c for c in range(n_chunks) if c % process_count == process_index and not chunk_ok(c)]
     if mine:
-        run_chunk = _ChunkRunner(setup, n_log, decimate, variables, devices, lanes, seed)
+        run_chunk = None
         bar = _Progress(n_draws, progress)
-        done = sum(min(chunk_size, n_draws - c * chunk_size) for c in range(n_chunks) if os.path.exists(chunk_path(c)))
+        done = sum(bounds(c)[1] - bounds(c)[0] for c in range(n_chunks) if chunk_ok(c, warn=False))
         bar.update(done)
+        computed = 0
         for c in mine:
-            lo = c * chunk_size
-            hi = min(lo + chunk_size, n_draws)
-            # the last chunk is padded with its last index (results dropped): one compiled shape
-            idx = np.minimum(np.arange(lo, lo + chunk_size), hi - 1).astype(np.int32)
-            out, flags, t_log = run_chunk(idx)
-            out = {k: v[: hi - lo] for k, v in out.items()}
-            flags = {k: v[: hi - lo] for k, v in flags.items()}
-            _atomic_savez(
-                chunk_path(c), draw=np.arange(lo, hi), time_s=t_log,
-                **{f"var__{k}": v for k, v in out.items()}, **{f"flag__{k}": v for k, v in flags.items()},
-            )  # fmt: skip
-            done += hi - lo
-            bar.update(done)
+            if max_chunks is not None and computed >= max_chunks:
+                break
+            if chunk_ok(c, warn=False) or not _try_claim(claim_path(c), claim_timeout_s):
+                continue  # done meanwhile, or another live process computes it
+            try:
+                if chunk_ok(c, warn=False):  # finished by another process between the scan and the claim
+                    continue
+                if run_chunk is None:
+                    run_chunk = _ChunkRunner(setup, n_log, log_every, variables, devices, lanes, seed)
+                lo, hi = bounds(c)
+                # the last chunk is padded with its last index (results dropped): one compiled shape
+                idx = np.minimum(np.arange(lo, lo + chunk_size), hi - 1).astype(np.int32)
+                out, flags, t_log = run_chunk(idx)
+                out = {k: v[: hi - lo] for k, v in out.items()}
+                flags = {k: v[: hi - lo] for k, v in flags.items()}
+                _atomic_savez(
+                    chunk_path(c), draw=np.arange(lo, hi), time_s=t_log,
+                    **{f"var__{k}": v for k, v in out.items()}, **{f"flag__{k}": v for k, v in flags.items()},
+                )  # fmt: skip
+                computed += 1
+                done += hi - lo
+                bar.update(done)
+            finally:
+                _release(claim_path(c))
 
-    if not all(os.path.exists(chunk_path(c)) for c in range(n_chunks)):
+    if not all(chunk_ok(c, warn=False) for c in range(n_chunks)):
         return None
     result = _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, scenario.name, n_draws)
+    result = dataclasses.replace(result, identical_reason=identical, time_note=time_note)
     _save_result(out_dir, result)
     return result
 
@@ -514,13 +903,17 @@ def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, 
     count = 0
     mean = m2 = mx = None
     for c in range(n_chunks):
-        with np.load(chunk_path(c)) as z:
-            draws = z["draw"]
-            if time_s is None:
-                time_s = z["time_s"]
-            vals = {k: z[f"var__{k}"] for k in variables}
-            for k in flags:
-                flags[k][draws] = z[f"flag__{k}"]
+        try:
+            with np.load(chunk_path(c)) as z:
+                draws = z["draw"]
+                if time_s is None:
+                    time_s = z["time_s"]
+                vals = {k: z[f"var__{k}"] for k in variables}
+                for k in flags:
+                    flags[k][draws] = z[f"flag__{k}"]
+        except Exception as exc:  # noqa: BLE001 — damaged after the check: name it, the rerun recomputes it
+            raise ValueError(f"run_study: chunk file {chunk_path(c)!r} cannot be read ({type(exc).__name__}: {exc}); "
+                             "run the study again to compute it again") from None
         if HORIZONTAL in names:
             p = vals["ins_pos_err_ned_m"]
             vals[HORIZONTAL] = np.hypot(p[..., 0], p[..., 1])
@@ -581,7 +974,8 @@ def result_arrays(r: StudyResult, extra_meta: dict | None = None) -> dict[str, n
     for k, v in r.flags.items():
         arrays[f"flag__{k}"] = np.asarray(v)
     meta = dict(variables=list(r.variables), failed=r.failed, n_draws=int(r.n_draws), n_used=int(r.n_used),
-                seed=int(r.seed), scenario=r.scenario, **(extra_meta or {}))  # fmt: skip
+                seed=int(r.seed), scenario=r.scenario, identical_reason=r.identical_reason, time_note=r.time_note,
+                **(extra_meta or {}))  # fmt: skip
     arrays["meta_json"] = np.asarray(json.dumps(meta))
     return arrays
 
@@ -589,7 +983,7 @@ def result_arrays(r: StudyResult, extra_meta: dict | None = None) -> dict[str, n
 def _save_result(out_dir: str, r: StudyResult) -> None:
     arrays = result_arrays(r)
     _atomic_savez(os.path.join(out_dir, "result.npz"), **arrays)
-    _atomic_write_text(os.path.join(out_dir, "summary.txt"), r.summary() + "\n")
+    _files.atomic_write_text(os.path.join(out_dir, "summary.txt"), r.summary() + "\n")
 
 
 def load_result(out_dir: str) -> StudyResult:
@@ -605,7 +999,8 @@ def load_result(out_dir: str) -> StudyResult:
         return StudyResult(
             time_s=z["time_s"], variables=names, percentiles=tuple(float(p) for p in z["percentiles"]),
             used=z["used"], flags=flags, failed=meta["failed"], n_draws=meta["n_draws"], n_used=meta["n_used"],
-            seed=meta["seed"], scenario=meta["scenario"], **stats,
+            seed=meta["seed"], scenario=meta["scenario"], identical_reason=meta.get("identical_reason"),
+            time_note=meta.get("time_note", ""), **stats,
         )  # fmt: skip
 
 
@@ -641,7 +1036,7 @@ def plot_rms(result: StudyResult, path: str | None = None):
     fig.suptitle(f"{result.scenario}: {result.n_used} of {result.n_draws} draws")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=120)
+        _files.save_figure(fig, path, dpi=120)
     return fig
 
 
@@ -653,7 +1048,7 @@ def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, strid
     and logged at every major step; the held ideal IMU samples the external
     INS receives are rebuilt from consecutive true states
     (:func:`jaxnav.sim.ideal_held_sample`, the same function the loop uses);
-    then :func:`jaxnav.nav.ins_montecarlo.linear_error_statistics` propagates
+    then :func:`jaxnav.studies.ins_draws.linear_error_statistics` propagates
     the mean and covariance of the augmented 33-state error model (thesis
     §3.5 sensor errors, :mod:`jaxnav.nav.error_model`) with the scenario's
     :meth:`jaxnav.scenario.Scenario.ins_draw_spec`. ``rms`` of the result is
@@ -668,14 +1063,15 @@ def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, strid
         stride: major steps per covariance propagation interval (divides ``decimate``).
 
     Returns:
-        :class:`jaxnav.nav.ins_montecarlo.LinearErrorStatistics` at t = j · decimate · T.
+        :class:`jaxnav.studies.ins_draws.LinearErrorStatistics` at t = j · decimate · T.
     """
-    from jaxnav import rotations, sim
-    from jaxnav.nav import ins_montecarlo
+    from jaxnav.math import rotations
+    from jaxnav import sim
+    from jaxnav.studies import ins_draws
     from jaxnav.nav.strapdown import NavState
     from jaxnav.nav.trajectory import Trajectory
 
-    setup = sim.setup_from_scenario(scenario)
+    setup = closed_loop_setup(scenario)
     cfg = setup.config
     if not cfg.external_ins or cfg.fly_on_estimated_nav or cfg.baro_aiding:
         raise ValueError(
@@ -688,21 +1084,18 @@ def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, strid
     n = int(round(max_time_s / T))
     if n < 1 or _check_positive_int("decimate", decimate) > n or n % decimate:
         raise ValueError(f"linear_prediction: decimate = {decimate} must divide the {n} major steps of {max_time_s} s")
-    log = sim.run(setup, max_time_s=n * T, decimate=1).log
+    log = sim.run(setup, max_time_s=n * T, decimate=1).log  # n + 1 rows, row 0 at t = 0
     first = setup.init.nav
 
-    def series(name, x0):
-        return jnp.concatenate([jnp.asarray(x0)[None], getattr(log, name)], axis=0)
-
-    e = log.euler_rad
+    e = log.euler_rad[1:]
     C = jax.vmap(rotations.euler_to_dcm)(e[:, 0], e[:, 1], e[:, 2])
-    navs = NavState(series("lat_rad", first.lat_rad), series("lon_rad", first.lon_rad), series("alt_m", first.alt_m),
-                    series("vel_ned_mps", first.vel_ned_mps), jnp.concatenate([first.C_bl[None], C], axis=0))  # fmt: skip
+    navs = NavState(log.lat_rad, log.lon_rad, log.alt_m, log.vel_ned_mps,
+                    jnp.concatenate([first.C_bl[None], C], axis=0))  # fmt: skip
     nav0 = jax.tree_util.tree_map(lambda a: a[:-1], navs)
     nav1 = jax.tree_util.tree_map(lambda a: a[1:], navs)
     f_b, w_ib = jax.jit(jax.vmap(lambda a, b: sim.ideal_held_sample(a, b, T)))(nav0, nav1)
     t_s = jnp.arange(n + 1, dtype=jnp.float64) * T
     z = jnp.zeros((n + 1, 3))
     traj = Trajectory(t_s, navs, None, z, z, z, z, f_b, w_ib, z[:-1], z[:-1])
-    stats = jax.jit(ins_montecarlo.linear_error_statistics, static_argnames=("decimate", "stride"))
+    stats = jax.jit(ins_draws.linear_error_statistics, static_argnames=("decimate", "stride"))
     return stats(traj, spec, decimate=decimate, stride=stride)

@@ -10,8 +10,24 @@ geodetic grid, :class:`TerrainGrid`, and reads it with
   the terrain slope;
 * :func:`slope` — that gradient in metres per metre (north, east);
 * :func:`terrain_type_at` — the type code of the nearest grid node;
-* :func:`inside` — whether a point lies on the map (outside, the lookups
-  clamp to the edge, so a caller flags leaving the map with this).
+* :func:`inside` — whether a point lies on the map (a traced point off the
+  map is clamped to the edge by the lookups, so a caller flags leaving the
+  map with this).
+
+Points off the grid. The lookups take ``off_grid``:
+
+* ``"raise"`` (the default): a *concrete* point (a Python number, a NumPy
+  array, a JAX array outside ``jit``) off the grid raises ``ValueError``
+  naming the point and the grid's bounds in degrees. A *traced* point (inside
+  ``jit``, ``vmap``, ``grad``, ``lax.scan``) cannot be inspected: it is
+  clamped to the nearest edge (constant extension, zero gradient across the
+  edge), as with ``"clamp"``; use :func:`inside` for the in-grid flag.
+* ``"clamp"``: every point off the grid is clamped to the nearest edge.
+
+Whatever ``off_grid`` says, a concrete latitude or longitude that is not
+finite, or that cannot be an angle in radians (|lat| > π/2, |lon| > 2π:
+almost always degrees passed by mistake), raises ``ValueError``. These checks
+run only on concrete values, so compiled code pays nothing for them.
 
 Grid layout. Row ``i`` lies at latitude ``lat0 + i·dlat`` and column ``j`` at
 longitude ``lon0 + j·dlon``, with ``dlat, dlon > 0``: row 0 is the *southern*
@@ -46,7 +62,7 @@ around Vancouver Island, British Columbia). Load them with
 
 Example:
     >>> import jax.numpy as jnp
-    >>> from jaxnav import terrain
+    >>> from jaxnav.math import terrain
     >>> grid = terrain.plane_terrain(0.1, 0.0, height_m=500.0)
     >>> lat, lon = terrain.grid_center_rad(grid)
     >>> print(f"{float(terrain.height_m(grid, lat, lon)):.6f}")
@@ -70,11 +86,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import earth
+from jaxnav.math import earth
+from jaxnav._concrete import concrete
 
 __all__ = [
     "LAND",
     "LANDMARKS",
+    "OFF_GRID_OPTIONS",
     "RIDGE_ORIENTATIONS",
     "SRTM_VOID",
     "TERRAIN_NAMES",
@@ -113,6 +131,9 @@ TERRAIN_TYPES = {WATER: "water", LAND: "land", VOID: "void"}
 
 #: Names accepted by :func:`load_terrain`.
 TERRAIN_NAMES = ("jacksboro", "vancouver")
+
+#: Values of the lookups' ``off_grid`` option (module docs).
+OFF_GRID_OPTIONS = ("raise", "clamp")
 
 
 # --- pytrees -----------------------------------------------------------------------
@@ -259,6 +280,9 @@ def _check_shape(shape) -> tuple[int, int]:
     return n, m
 
 
+_MIN_SPACING_RAD = 1e-12  # about 6 µm: below it the fractional index (l − l0)/Δl loses all meaning
+
+
 def from_numpy(
     elevation_m,
     lat0_deg,
@@ -303,10 +327,9 @@ def from_numpy(
     lon0 = _finite_float("lon0_deg", lon0_deg)
     dlat = _finite_float("dlat_deg", dlat_deg)
     dlon = _finite_float("dlon_deg", dlon_deg)
-    if dlat == 0.0:
-        raise ValueError("dlat_deg must be non-zero")
-    if dlon == 0.0:
-        raise ValueError("dlon_deg must be non-zero")
+    for arg, step in (("dlat_deg", dlat), ("dlon_deg", dlon)):
+        if not abs(math.radians(step)) >= _MIN_SPACING_RAD:
+            raise ValueError(f"{arg} must be non-zero, at least {math.degrees(_MIN_SPACING_RAD):.3g}° in size; got {step!r}")
     if terrain_type is None:
         ttype = np.full(elev.shape, LAND, dtype=np.int8)
     else:
@@ -397,7 +420,7 @@ def plane_terrain(
     h(l, λ) = h0 + s_N (l − l_c) M(l_c) + s_E (λ − λ_c) N(l_c) cos l_c
 
     with (l_c, λ_c) the centre of ``bounds_deg`` and M, N the WGS-84 meridian
-    and prime-vertical radii there (:func:`jaxnav.earth.north_east_m_per_rad`
+    and prime-vertical radii there (:func:`jaxnav.math.earth.north_east_m_per_rad`
     at zero height). The height is linear in (l, λ), so bilinear
     interpolation (thesis (5.4)) reproduces it exactly everywhere on the grid;
     :func:`slope` returns (s_N, s_E) at the centre (and values within the
@@ -663,6 +686,66 @@ def read_srtm_hgt(path, *, void_fill="neighbours", name: str | None = None) -> T
 
 # --- lookups (traced; jit/vmap/grad-safe) ---------------------------------------------------
 
+_LAT_LIMIT_RAD = 0.5 * math.pi
+_LON_LIMIT_RAD = 2.0 * math.pi
+
+
+def _check_lookup(func: str, grid, lat_rad, lon_rad, off_grid: str | None) -> None:
+    """Host-side checks of a lookup's arguments (module docs); traced values pass unchecked.
+
+    Raises ``ValueError`` for a grid that is not a :class:`TerrainGrid`, an
+    unknown ``off_grid``, a concrete non-finite or non-radian coordinate and,
+    with ``off_grid="raise"``, a concrete point off the grid (the bounds are
+    those of :func:`inside`, so a point that :func:`inside` accepts passes).
+    """
+    if not isinstance(grid, TerrainGrid):
+        raise ValueError(f"{func}: grid must be a jaxnav.math.terrain.TerrainGrid; got {type(grid).__name__}")
+    if off_grid is not None and (not isinstance(off_grid, str) or off_grid not in OFF_GRID_OPTIONS):
+        raise ValueError(f"{func}: off_grid must be one of {OFF_GRID_OPTIONS}; got {off_grid!r}")
+    values = {}
+    for name, x, limit, text in (
+        ("lat_rad", lat_rad, _LAT_LIMIT_RAD, "[-pi/2, pi/2]"),
+        ("lon_rad", lon_rad, _LON_LIMIT_RAD, "[-2 pi, 2 pi]"),
+    ):
+        v = concrete(x)
+        if v is None:
+            continue
+        if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
+            raise ValueError(f"{func}: {name} must be a real number [rad]; got dtype {v.dtype}")
+        v = v.astype(np.float64)
+        bad = ~np.isfinite(v)
+        if np.any(bad):
+            raise ValueError(f"{func}: {name} must be finite [rad]; got {float(v[bad].flat[0])!r}")
+        big = np.abs(v) > limit
+        if np.any(big):
+            raise ValueError(
+                f"{func}: {name} = {float(v[big].flat[0])!r} is outside {text}: angles are in "
+                "radians; did you pass degrees?"
+            )
+        values[name] = v
+    if off_grid != "raise" or len(values) != 2:
+        return
+    geometry = [concrete(x) for x in (grid.lat0_rad, grid.dlat_rad, grid.lon0_rad, grid.dlon_rad)]
+    if any(g is None for g in geometry):
+        return
+    lat0, dlat, lon0, dlon = (np.float64(g) for g in geometry)
+    n, m = grid.shape
+    lat_n, lon_e = lat0 + float(n - 1) * dlat, lon0 + float(m - 1) * dlon  # as in inside()
+    try:
+        la, lo = np.broadcast_arrays(values["lat_rad"], values["lon_rad"])
+    except ValueError:
+        return  # shapes that do not broadcast: JAX reports them
+    off = ~((la >= lat0) & (la <= lat_n) & (lo >= lon0) & (lo <= lon_e))
+    if np.any(off):
+        k = np.flatnonzero(off.ravel())[0]
+        raise ValueError(
+            f"{func}: the point lat {math.degrees(la.ravel()[k]):.6f}°, lon {math.degrees(lo.ravel()[k]):.6f}° "
+            f"lies off the terrain grid {grid.name!r} ({math.degrees(lat0):.6f}…{math.degrees(lat_n):.6f} °N, "
+            f"{math.degrees(lon0):.6f}…{math.degrees(lon_e):.6f} °E); allowed: a point on the grid "
+            "(check with jaxnav.math.terrain.inside), or off_grid='clamp' to hold the edge value"
+        )
+
+
 
 def _fractional_index(grid: TerrainGrid, lat_rad, lon_rad):
     lat = jnp.asarray(lat_rad, dtype=jnp.float64)
@@ -694,7 +777,7 @@ def _bilinear(grid: TerrainGrid, lat_rad, lon_rad):
     return h, dh_dt, dh_ds
 
 
-def height_m(grid: TerrainGrid, lat_rad, lon_rad) -> jax.Array:
+def height_m(grid: TerrainGrid, lat_rad, lon_rad, *, off_grid: str = "raise") -> jax.Array:
     """Ground height below a point by bilinear interpolation (thesis (5.4)).
 
     With the four surrounding nodes h11 (upper left, north-west), h12 (upper
@@ -706,41 +789,56 @@ def height_m(grid: TerrainGrid, lat_rad, lon_rad) -> jax.Array:
         h   = h_W + (h_E − h_W) s
 
     — the thesis' (5.4), written there with the distances d1, d2 on its 50 m
-    grid. Grid nodes are reproduced exactly. Outside the grid the point is
-    clamped to the nearest edge (constant extension; zero gradient across
-    the edge): use :func:`inside` to flag leaving the map. The gradient with
-    respect to ``lat_rad``/``lon_rad`` is the slope of the bilinear surface
-    (one-sided, from the northern/eastern cell, on a grid line).
+    grid. Grid nodes are reproduced exactly. Off the grid a concrete point
+    raises and a traced one is clamped to the nearest edge (constant
+    extension; zero gradient across the edge; module docs, ``off_grid``):
+    use :func:`inside` to flag leaving the map. The gradient with respect to
+    ``lat_rad``/``lon_rad`` is the slope of the bilinear surface (one-sided,
+    from the northern/eastern cell, on a grid line).
 
     Args:
         grid: the :class:`TerrainGrid`.
         lat_rad: geodetic latitude l [rad] (scalar; ``vmap`` for batches).
         lon_rad: longitude λ [rad], in the grid's longitude range (no wrap).
+        off_grid: ``"raise"`` (a concrete point off the grid raises; a
+            traced one is clamped) or ``"clamp"`` (module docs).
 
     Returns:
         Terrain height [m], float64.
+
+    Raises:
+        ValueError: for a concrete coordinate that is not finite or not in
+            radians (|lat| > π/2, |lon| > 2π), or, with ``off_grid="raise"``,
+            a concrete point off the grid (naming the point and the grid's
+            bounds in degrees).
     """
+    _check_lookup("height_m", grid, lat_rad, lon_rad, off_grid)
     return _bilinear(grid, lat_rad, lon_rad)[0]
 
 
-def slope(grid: TerrainGrid, lat_rad, lon_rad) -> TerrainSlope:
+def slope(grid: TerrainGrid, lat_rad, lon_rad, *, off_grid: str = "raise") -> TerrainSlope:
     """Terrain gradient in metres of rise per metre moved north and east.
 
     ∂h/∂x_N = (∂h/∂l) / (M + h),   ∂h/∂x_E = (∂h/∂λ) / ((N + h) cos l)
 
     with ∂h/∂l, ∂h/∂λ the derivatives of the bilinear surface of
     :func:`height_m` (thesis (5.4)) and the metres-per-radian scales of
-    :func:`jaxnav.earth.north_east_m_per_rad` (thesis (4.6), exact WGS-84
+    :func:`jaxnav.math.earth.north_east_m_per_rad` (thesis (4.6), exact WGS-84
     radii) at the terrain height. Zero across a clamped edge outside the grid.
 
     Args:
         grid: the :class:`TerrainGrid`.
         lat_rad: geodetic latitude l [rad].
         lon_rad: longitude λ [rad].
+        off_grid: ``"raise"`` or ``"clamp"``, as in :func:`height_m`.
 
     Returns:
         :class:`TerrainSlope` (north_m_per_m, east_m_per_m).
+
+    Raises:
+        ValueError: as :func:`height_m`.
     """
+    _check_lookup("slope", grid, lat_rad, lon_rad, off_grid)
     lat = jnp.asarray(lat_rad, dtype=jnp.float64)
     lon = jnp.asarray(lon_rad, dtype=jnp.float64)
     h, dh_dt, dh_ds = _bilinear(grid, lat, lon)
@@ -755,7 +853,7 @@ def slope(grid: TerrainGrid, lat_rad, lon_rad) -> TerrainSlope:
     return TerrainSlope(dh_dlat / scale.north_m_per_rad, dh_dlon / scale.east_m_per_rad)
 
 
-def terrain_type_at(grid: TerrainGrid, lat_rad, lon_rad) -> jax.Array:
+def terrain_type_at(grid: TerrainGrid, lat_rad, lon_rad, *, off_grid: str = "raise") -> jax.Array:
     """Terrain type code of the grid node nearest to a point (clamped to the grid).
 
     i = round((l − l0)/Δl), j = round((λ − λ0)/Δλ), each clipped to the grid;
@@ -767,10 +865,15 @@ def terrain_type_at(grid: TerrainGrid, lat_rad, lon_rad) -> jax.Array:
         grid: the :class:`TerrainGrid`.
         lat_rad: geodetic latitude [rad].
         lon_rad: longitude [rad].
+        off_grid: ``"raise"`` or ``"clamp"``, as in :func:`height_m`.
 
     Returns:
         int8 type code.
+
+    Raises:
+        ValueError: as :func:`height_m`.
     """
+    _check_lookup("terrain_type_at", grid, lat_rad, lon_rad, off_grid)
     u, v = _fractional_index(grid, lat_rad, lon_rad)
     return grid.terrain_type[jnp.round(u).astype(jnp.int32), jnp.round(v).astype(jnp.int32)]
 
@@ -786,8 +889,14 @@ def inside(grid: TerrainGrid, lat_rad, lon_rad) -> jax.Array:
         lon_rad: longitude [rad].
 
     Returns:
-        bool; ``False`` where :func:`height_m` clamps to the edge.
+        bool; ``False`` where :func:`height_m` raises (concrete point) or
+        clamps to the edge (traced point).
+
+    Raises:
+        ValueError: for a concrete coordinate that is not finite or not in
+            radians (|lat| > π/2, |lon| > 2π: did you pass degrees?).
     """
+    _check_lookup("inside", grid, lat_rad, lon_rad, None)
     lat = jnp.asarray(lat_rad, dtype=jnp.float64)
     lon = jnp.asarray(lon_rad, dtype=jnp.float64)
     n, m = grid.shape

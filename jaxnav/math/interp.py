@@ -39,9 +39,11 @@ The corner gather is kept in one small kernel (:func:`_segment` plus the
 weighted sum). :func:`segment` exposes the search, so that several tables
 on one axis share a single search and are read by one slice of their stack
 (what the F-16 model does with its α tables). Breakpoints must be strictly
-increasing; this is checked when they are given as NumPy arrays or Python
-sequences (the usual case for tables stored with a model) and otherwise left
-to the caller, since traced values cannot be inspected.
+increasing and finite, and table values finite; this is checked whenever
+they are concrete (Python sequences, NumPy arrays, JAX arrays outside
+``jit``, and constants closed over inside it: the check then runs once, when
+tracing) and otherwise left to the caller, since traced values cannot be
+inspected. Shapes are always checked.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jaxnav._concrete import check_increasing, concrete
 
 __all__ = ["EDGE_OPTIONS", "interp1d", "interp2d", "segment"]
 
@@ -84,23 +88,21 @@ def _edges_2d(edge) -> tuple[str, str]:
     return edge, edge
 
 
-def _check_axis(axis_in, axis: jax.Array, name: str, where: str) -> None:
+def _check_axis(axis: jax.Array, name: str, where: str) -> None:
     if axis.ndim != 1 or axis.shape[0] < 2:
         raise ValueError(
             f"{where}: {name} must be a 1-D breakpoint axis with at least 2 entries, "
             f"got shape {tuple(axis.shape)}"
         )
-    # Host-side data (NumPy / lists) can be checked for free; traced or device
-    # arrays are not inspected (that would need a host round-trip).
-    if isinstance(axis_in, (np.ndarray, list, tuple)):
-        steps = np.diff(np.asarray(axis_in, dtype=np.float64))
-        if not np.all(steps > 0.0):
-            values = np.asarray(axis_in, dtype=np.float64)
-            k = int(np.argmax(~(steps > 0.0)))
-            raise ValueError(
-                f"{where}: {name} must be strictly increasing, but "
-                f"{name}[{k}] = {float(values[k])!r} and {name}[{k + 1}] = {float(values[k + 1])!r}"
-            )
+    # Concrete axes are checked on the host; traced ones cannot be inspected.
+    check_increasing(where, name, axis)
+
+
+def _check_table(fp: jax.Array, where: str) -> None:
+    values = concrete(fp)
+    if values is not None and not np.all(np.isfinite(values)):
+        k = tuple(int(i) for i in np.argwhere(~np.isfinite(values))[0])
+        raise ValueError(f"{where}: fp must be finite, but fp[{', '.join(map(str, k))}] = {values[k].item()!r}")
 
 
 def _as_real(value) -> jax.Array:
@@ -164,8 +166,9 @@ def interp1d(x, xp, fp, *, edge: str = "clamp") -> jax.Array:
 
     Raises:
         ValueError: for an unknown ``edge``, an axis that is not 1-D with at
-            least 2 entries (or, for host arrays, not strictly increasing), or
-            ``fp`` whose shape is not ``(len(xp),)``.
+            least 2 entries, a concrete axis that is not finite and strictly
+            increasing, ``fp`` whose shape is not ``(len(xp),)``, or a
+            concrete ``fp`` that is not finite.
 
     Example:
         >>> import numpy as np
@@ -174,12 +177,13 @@ def interp1d(x, xp, fp, *, edge: str = "clamp") -> jax.Array:
     """
     edge = _check_edge(edge, "edge", "interp1d")
     x_arr, xp_arr, fp_arr = _as_real(x), _as_real(xp), _as_real(fp)
-    _check_axis(xp, xp_arr, "xp", "interp1d")
+    _check_axis(xp_arr, "xp", "interp1d")
     if fp_arr.shape != (xp_arr.shape[0],):
         raise ValueError(
             f"interp1d: fp must have shape (len(xp),) = ({xp_arr.shape[0]},), "
             f"got {tuple(fp_arr.shape)}"
         )
+    _check_table(fp_arr, "interp1d")
     dtype = _common_dtype(x_arr, xp_arr, fp_arr)
     x_arr, xp_arr, fp_arr = (a.astype(dtype) for a in (x_arr, xp_arr, fp_arr))
     i, t = _segment(x_arr, xp_arr, edge)
@@ -220,13 +224,14 @@ def interp2d(x, y, xp, yp, fp, *, edge="clamp") -> jax.Array:
     edge_x, edge_y = _edges_2d(edge)
     x_arr, y_arr = _as_real(x), _as_real(y)
     xp_arr, yp_arr, fp_arr = _as_real(xp), _as_real(yp), _as_real(fp)
-    _check_axis(xp, xp_arr, "xp", "interp2d")
-    _check_axis(yp, yp_arr, "yp", "interp2d")
+    _check_axis(xp_arr, "xp", "interp2d")
+    _check_axis(yp_arr, "yp", "interp2d")
     if fp_arr.shape != (xp_arr.shape[0], yp_arr.shape[0]):
         raise ValueError(
             "interp2d: fp must have shape (len(xp), len(yp)) = "
             f"({xp_arr.shape[0]}, {yp_arr.shape[0]}), got {tuple(fp_arr.shape)}"
         )
+    _check_table(fp_arr, "interp2d")
     try:
         shape = np.broadcast_shapes(x_arr.shape, y_arr.shape)
     except ValueError:
@@ -270,7 +275,7 @@ def segment(x, xp, *, edge: str = "clamp") -> tuple[jax.Array, jax.Array]:
     """
     edge = _check_edge(edge, "edge", "segment")
     x_arr, xp_arr = _as_real(x), _as_real(xp)
-    _check_axis(xp, xp_arr, "xp", "segment")
+    _check_axis(xp_arr, "xp", "segment")
     dtype = _common_dtype(x_arr, xp_arr)
     i, t = _segment(x_arr.astype(dtype), xp_arr.astype(dtype), edge)
     return i.astype(jnp.int32), t

@@ -7,7 +7,8 @@ import pytest
 from jax.sharding import NamedSharding, PartitionSpec
 
 from jaxnav.nav import imu
-from jaxnav.nav import ins_montecarlo as mc
+from jaxnav.studies import ins_draws as mc
+from jaxnav.nav import ins_draw
 from jaxnav.nav import trajectory as tr
 from jaxnav.nav.strapdown import nav_errors
 
@@ -27,7 +28,7 @@ SEGMENTS = (
     + tr.level_turn(-0.04, 240.0, 80.0)
     + tr.straight(254.0)
 )
-SPEC = mc.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
+SPEC = ins_draw.InsDrawSpec(imu.PRESETS["tactical"], np.full(3, 3.0), np.full(3, 0.1), np.full(3, 1e-3))
 KEY = jax.random.key(2024)
 
 
@@ -98,7 +99,7 @@ def test_initial_errors_have_the_spec_std_and_orthonormal_attitude(traj_short, h
         x = np.asarray(getattr(e0, field))[:, 0, :]
         np.testing.assert_allclose(np.sqrt(np.mean(x**2, axis=0)) / sigma, 1.0, atol=0.3)
     nav0 = jax.tree_util.tree_map(lambda a: a[0], traj_short.nav)
-    est = mc.draw_initial_nav(nav0, SPEC, jax.random.key(5))
+    est = ins_draw.draw_initial_nav(nav0, SPEC, jax.random.key(5))
     C = np.asarray(est.C_bl)
     np.testing.assert_allclose(C @ C.T, np.eye(3), atol=1e-15)
     # ψ recovered by nav_errors equals the drawn one to second order in |ψ| (Gram–Schmidt)

@@ -17,7 +17,20 @@ Conventions (thesis §2.1.1–§2.1.3, §2.4.3):
 
 Every function works on ONE attitude (shapes (), (3,), (3, 3), (4,)); use
 ``jax.vmap`` to batch. Shapes are checked when the function is traced and a
-wrong one raises ``ValueError`` naming the argument. All functions are free of
+wrong one raises ``ValueError`` naming the argument.
+
+Values are checked when they are concrete (a Python number, a NumPy array, a
+JAX array outside ``jit``): a non-finite entry, a zero quaternion where a
+rotation is meant (:func:`quat_to_dcm`, :func:`quat_to_euler`,
+:func:`quat_rotate`, :func:`quat_normalize`) and a matrix with det ≤ 0 where
+a rotation is meant (:func:`dcm_to_euler`, :func:`dcm_to_quat`,
+:func:`dcm_to_rotation_vector`, :func:`orthonormalize`) raise ``ValueError``
+naming the argument. Traced values (inside ``jit``, ``vmap``, ``grad``,
+``lax.scan``) cannot be inspected and are not checked, so compiled code pays
+nothing: there a zero quaternion gives the zero matrix from
+:func:`quat_to_dcm` (the homogeneous form, |q|² times a rotation) and NaN
+from :func:`quat_normalize`, and non-finite inputs give non-finite outputs.
+All functions are free of
 Python branching on values, so they can be jitted, vmapped and differentiated;
 the rotation-vector functions switch to Taylor series near zero angle with
 ``jnp.where`` on a clamped angle so that their gradients stay finite at zero.
@@ -37,6 +50,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from jaxnav._concrete import concrete
 
 __all__ = [
     "EulerAngles",
@@ -106,14 +122,35 @@ def _as_float(x) -> jax.Array:
     return x
 
 
-def _checked(func: str, name: str, x, shape: tuple[int, ...]) -> jax.Array:
-    """``x`` as a float array, raising ``ValueError`` if its shape is not ``shape``."""
+def _checked(func: str, name: str, x, shape: tuple[int, ...], *, kind: str | None = None) -> jax.Array:
+    """``x`` as a float array, raising ``ValueError`` for a wrong shape or a bad concrete value.
+
+    Concrete values (module docs) must be finite; ``kind="quaternion"`` also
+    asks for a non-zero norm, ``kind="rotation"`` for det > 0. Traced values
+    are only shape-checked.
+    """
     x = _as_float(x)
     if x.shape != shape:
         raise ValueError(
             f"{func}: argument {name!r} must have shape {shape} (one attitude; use "
             f"jax.vmap for batches), got shape {x.shape}"
         )
+    v = concrete(x)
+    if v is None:
+        return x
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{func}: argument {name!r} must be finite, got {v.tolist()!r}")
+    if kind == "quaternion" and not np.any(v != 0.0):
+        raise ValueError(
+            f"{func}: argument {name!r} must be a non-zero quaternion (a rotation), got {v.tolist()!r}"
+        )
+    if kind == "rotation":
+        det = float(np.linalg.det(v.astype(np.float64)))
+        if not det > 0.0:
+            raise ValueError(
+                f"{func}: argument {name!r} must be a rotation matrix (det = +1), got det = {det:.6g}: "
+                f"{v.tolist()!r}"
+            )
     return x
 
 
@@ -237,7 +274,7 @@ def dcm_to_euler(C_bl) -> EulerAngles:
         :class:`EulerAngles` (yaw ψ ∈ (−π, π], pitch θ ∈ [−π/2, π/2],
         roll φ ∈ (−π, π]) [rad]; unpacks as ``yaw, pitch, roll``.
     """
-    C = _checked("dcm_to_euler", "C_bl", C_bl, (3, 3))
+    C = _checked("dcm_to_euler", "C_bl", C_bl, (3, 3), kind="rotation")
     return _euler_from_dcm_elements(C)
 
 
@@ -316,7 +353,7 @@ def quat_to_euler(q) -> EulerAngles:
     Returns:
         :class:`EulerAngles` [rad].
     """
-    q = _checked("quat_to_euler", "q", q, (4,))
+    q = _checked("quat_to_euler", "q", q, (4,), kind="quaternion")
     return _euler_from_dcm_elements(quat_to_dcm(q))
 
 
@@ -338,8 +375,12 @@ def quat_to_dcm(q) -> jax.Array:
 
     Returns:
         (3, 3) ``C_bl``.
+
+    Raises:
+        ValueError: for a shape other than (4,), or a concrete ``q`` that is
+            zero or not finite (a traced zero ``q`` gives the zero matrix).
     """
-    q = _checked("quat_to_dcm", "q", q, (4,))
+    q = _checked("quat_to_dcm", "q", q, (4,), kind="quaternion")
     q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
     q00, q11, q22, q33 = q0 * q0, q1 * q1, q2 * q2, q3 * q3
     q01, q02, q03 = q0 * q1, q0 * q2, q0 * q3
@@ -382,7 +423,7 @@ def dcm_to_quat(C_bl) -> jax.Array:
     Returns:
         (4,) scalar-first unit quaternion with q0 ≥ 0.
     """
-    C = _checked("dcm_to_quat", "C_bl", C_bl, (3, 3))
+    C = _checked("dcm_to_quat", "C_bl", C_bl, (3, 3), kind="rotation")
     c11, c22, c33 = C[0, 0], C[1, 1], C[2, 2]
     d0 = 1.0 + c11 + c22 + c33
     d1 = 1.0 + c11 - c22 - c33
@@ -458,8 +499,12 @@ def quat_normalize(q) -> jax.Array:
 
     Returns:
         (4,) unit quaternion with the same direction as ``q``.
+
+    Raises:
+        ValueError: for a concrete ``q`` that is zero or not finite (a traced
+            zero ``q`` gives NaN).
     """
-    q = _checked("quat_normalize", "q", q, (4,))
+    q = _checked("quat_normalize", "q", q, (4,), kind="quaternion")
     return q / jnp.sqrt(jnp.dot(q, q))
 
 
@@ -480,7 +525,7 @@ def quat_rotate(q, v_b) -> jax.Array:
     Returns:
         (3,) the same vector in local (NED) axes, same unit.
     """
-    q = _checked("quat_rotate", "q", q, (4,))
+    q = _checked("quat_rotate", "q", q, (4,), kind="quaternion")
     v = _checked("quat_rotate", "v_b", v_b, (3,))
     u = q[1:]
     t = jnp.cross(u, v)
@@ -608,7 +653,7 @@ def orthonormalize(C) -> jax.Array:
     Returns:
         (3, 3) rotation matrix.
     """
-    C = _checked("orthonormalize", "C", C, (3, 3))
+    C = _checked("orthonormalize", "C", C, (3, 3), kind="rotation")
     r1, r2 = C[0], C[1]
     e1 = r1 / jnp.sqrt(jnp.dot(r1, r1))
     u2 = r2 - jnp.dot(r2, e1) * e1
@@ -715,7 +760,7 @@ def dcm_to_rotation_vector(C) -> jax.Array:
     Returns:
         (3,) rotation vector [rad].
     """
-    q = dcm_to_quat(_checked("dcm_to_rotation_vector", "C", C, (3, 3)))
+    q = dcm_to_quat(_checked("dcm_to_rotation_vector", "C", C, (3, 3), kind="rotation"))
     u = q[1:]
     s2 = jnp.dot(u, u)
     small = s2 < 1e-12
@@ -761,16 +806,28 @@ def solve_3x3(A, b) -> jax.Array:
     devices run large batches at once.
 
     Args:
-        A: (3, 3) matrix (not singular; a singular A gives inf/NaN).
+        A: (3, 3) matrix (not singular; a concrete singular A raises, a
+            traced one gives inf/NaN).
         b: (3,) right-hand side.
 
     Returns:
         (3,) solution x.
+
+    Raises:
+        ValueError: for wrong shapes, or concrete non-finite entries or a
+            concrete A with det = 0.
     """
     A = jnp.asarray(A, dtype=jnp.float64)
     b = jnp.asarray(b, dtype=jnp.float64)
     if A.shape != (3, 3) or b.shape != (3,):
         raise ValueError(f"solve_3x3: A must have shape (3, 3) and b shape (3,), got {A.shape} and {b.shape}")
+    for name, x in (("A", A), ("b", b)):
+        v = concrete(x)
+        if v is not None and not np.all(np.isfinite(v)):
+            raise ValueError(f"solve_3x3: {name} must be finite, got {v.tolist()!r}")
+    a = concrete(A)
+    if a is not None and np.linalg.det(a) == 0.0:
+        raise ValueError(f"solve_3x3: A is singular (det = 0): {a.tolist()!r}")
     c1 = jnp.cross(A[1], A[2])
     c2 = jnp.cross(A[2], A[0])
     c3 = jnp.cross(A[0], A[1])

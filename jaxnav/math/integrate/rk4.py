@@ -22,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxnav.integrate._base import as_time, flatten_field
+from jaxnav.math.integrate._base import as_time, flatten_field
 
 
 class RK4State(NamedTuple):

@@ -22,7 +22,7 @@ those are :data:`A_M` and :data:`FLATTENING`.
 
 Example:
     >>> import jax.numpy as jnp
-    >>> from jaxnav import earth
+    >>> from jaxnav.math import earth
     >>> r = earth.geodetic_to_ecef(jnp.deg2rad(58.4), jnp.deg2rad(15.6), 100.0)
     >>> pos = earth.ecef_to_geodetic(r)
     >>> bool(jnp.abs(pos.alt_m - 100.0) < 1e-8)
@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jaxnav._config import f64 as _f64
 import numpy as np
 
 # --- WGS-84 defining parameters: NIMA TR8350.2 (3rd ed.), Table 3.1 ---------
@@ -123,10 +124,6 @@ class NorthEastOffset(NamedTuple):
 
 
 # --- helpers ------------------------------------------------------------------
-
-
-def _f64(x) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.float64)
 
 
 def _check_vector3(name: str, x) -> jax.Array:

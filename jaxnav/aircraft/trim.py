@@ -60,7 +60,7 @@ Layers:
 
 Example:
     >>> from jaxnav.aircraft import SOURCE_GRAVITY_MPS2, default_params
-    >>> from jaxnav.trim import trim_level
+    >>> from jaxnav.aircraft.trim import trim_level
     >>> res = trim_level(500 * 0.3048, 0.0, default_params(0.35), g_mps2=SOURCE_GRAVITY_MPS2)
     >>> round(float(res.controls.throttle), 3)   # S&L 3rd ed. Table 3.6-2: 0.137
     0.137

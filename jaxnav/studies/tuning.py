@@ -47,6 +47,8 @@ import numpy as np
 import optax
 
 from jaxnav.estimation import ins_gps as ig
+from jaxnav.nav import baro as baro_mod
+from jaxnav.nav import imu as imu_mod
 
 __all__ = [
     "TUNABLE_FIELDS",
@@ -665,31 +667,29 @@ def _lbfgs(loss_fn, theta0: dict, base, problem, n_iter: int, checkpoint_every, 
 # ---------------------------------------------------------------------------
 
 BUDGET_GROUPS = {
-    "accel_bias": ("ins", "imu", "accel_bias_mps2"),
-    "gyro_bias": ("ins", "imu", "gyro_bias_radps"),
-    "accel_scale_factor": ("ins", "imu", "accel_scale_factor"),
-    "gyro_scale_factor": ("ins", "imu", "gyro_scale_factor"),
-    "accel_noise": ("ins", "imu", "accel_noise_density_mps2_rthz"),
-    "gyro_noise": ("ins", "imu", "gyro_noise_density_radps_rthz"),
+    **{f.budget: ("ins", "imu", f.name) for f in imu_mod.IMU_ERROR_FIELDS if f.budget},
     "initial_position": ("ins", "pos_std_ned_m"),
     "initial_velocity": ("ins", "vel_std_ned_mps"),
     "initial_attitude": ("ins", "att_std_rad"),
     "gps_noise": ("gps_sigma_ned_m",),
-    "baro_bias": ("baro", "alt_bias_m"),
+    **{f.budget: ("baro", f.name) for f in baro_mod.BARO_ERROR_FIELDS if f.budget},
 }
-"""Groups of sensor-error standard deviations of a :class:`~jaxnav.estimation.ins_gps.FusionSpec` (path of the field)."""
+"""Groups of sensor-error standard deviations of a :class:`~jaxnav.estimation.ins_gps.FusionSpec` (path of the field).
+
+The IMU and barometer groups are the fields of :data:`jaxnav.nav.imu.IMU_ERROR_FIELDS` and
+:data:`jaxnav.nav.baro.BARO_ERROR_FIELDS` with a ``budget`` name; a drawn field scales its std,
+a process parameter its value.
+"""
 
 
 def _scaled_spec(spec: ig.FusionSpec, lam: jax.Array, groups: Sequence[str]) -> ig.FusionSpec:
-    from jaxnav.nav.imu import MeanStd
-
     def scale(obj, path, c):
         head, rest = path[0], path[1:]
         value = getattr(obj, head)
         if rest:
             return obj._replace(**{head: scale(value, rest, c)})
-        if isinstance(value, MeanStd):
-            return obj._replace(**{head: MeanStd(value.mean, value.std * c)})
+        if isinstance(value, imu_mod.MeanStd):
+            return obj._replace(**{head: imu_mod.MeanStd(value.mean, value.std * c)})
         return obj._replace(**{head: value * c})
 
     for g, c in zip(groups, lam):

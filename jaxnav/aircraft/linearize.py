@@ -13,7 +13,7 @@ dx = x − x0, du = u − u0, dy = y − y0 obey
 
 * :func:`linearize` — any f(x, u) (and output h(x, u));
 * :func:`linearize_f16` — the F-16 over a flat earth at a
-  :class:`jaxnav.trim.TrimResult`, on a named state vector (V_T, α, β, φ, θ,
+  :class:`jaxnav.aircraft.trim.TrimResult`, on a named state vector (V_T, α, β, φ, θ,
   ψ, P, Q, R, north, east, altitude, power, actuator positions), named
   inputs and named outputs (accelerometers, rate gyros, any state);
 * :func:`modes` — eigenvalues grouped into the classical aircraft modes
@@ -21,7 +21,7 @@ dx = x − x0, du = u − u0, dy = y − y0 obey
   participation factors, with natural frequency, damping ratio, time
   constant and period;
 * :func:`sigma` — singular values σ_i(G(jω)) of G(jω) = C (jωI − A)⁻¹ B + D
-  over a frequency grid (thesis Figs. 4.1–4.2); :func:`plot_sigma`;
+  over a frequency grid (thesis Figs. 4.1–4.2); :func:`jaxnav.plots.plot_sigma` draws them;
 * :func:`coupling_table` — the peak gain |G_ij(jω)| from each input to each
   output over the grid, normalised per output (thesis §4.1 table).
 """
@@ -72,7 +72,6 @@ __all__ = [
     "sigma",
     "frequency_response",
     "coupling_table",
-    "plot_sigma",
 ]
 
 #: Names accepted in ``linearize_f16(states=...)`` (units: VT m/s; angles rad;
@@ -339,7 +338,7 @@ def linearize_f16(
     added"), ``nz`` = −f_z/g0 [g], ``mach``, ``qbar`` [Pa], or any state.
 
     Args:
-        trim_result: :class:`jaxnav.trim.TrimResult` (its state and controls).
+        trim_result: :class:`jaxnav.aircraft.trim.TrimResult` (its state and controls).
         params: :class:`jaxnav.aircraft.F16Params` used for the trim.
         states: static tuple of state names (order of A's rows).
         inputs: static tuple of input names from :data:`F16_INPUT_NAMES`
@@ -605,24 +604,3 @@ def coupling_table(
         peak = peak / np.asarray(output_scales, dtype=np.float64)[:, None]
     norm = peak / np.maximum(peak.max(axis=1, keepdims=True), 1e-300)
     return CouplingTable(peak, norm, norm >= threshold, tuple(ss.input_names), tuple(ss.output_names), float(threshold))
-
-
-def plot_sigma(omega_radps, singular_values, *, title: str = "Singular values", ax=None):
-    """Plot singular values in dB against log frequency (thesis Figs. 4.1–4.2).
-
-    The same figure as :func:`jaxnav.plots.plot_sigma` (this is that function
-    under the linearisation module's argument names), kept here so that
-    ``linearize.sigma`` and its plot sit side by side.
-
-    Args:
-        omega_radps: (k,) frequencies [rad/s].
-        singular_values: (k,) or (k, r) singular values (absolute), e.g. :func:`sigma`.
-        title: axes title.
-        ax: optional matplotlib Axes to draw into.
-
-    Returns:
-        matplotlib Figure.
-    """
-    from jaxnav import plots
-
-    return plots.plot_sigma(omega_radps, singular_values, ax=ax, title=title)

@@ -1,0 +1,258 @@
+"""Random streams: the name of every stream id, and the fan-out of a draw's key.
+
+Randomness in jaxnav is counter-based and stateless (``docs/architecture.md``,
+"Random streams"). Draw (trajectory) i of a study with master key K has the
+key k_i = fold_in(K, i); every random quantity of that draw comes from a
+sub-key of k_i on a fixed, *named* stream, so a draw's numbers depend only on
+(K, i) — never on the batch size, chunking, sharding, the solver's steps or
+the order in which the fields of a spec are listed. The ids below are part of
+jaxnav's results: renumbering one changes every draw that uses it.
+
+Three levels of streams::
+
+    k_i                = fold_in(K, i)                              (draw_key)
+    sub-key of stream s = fold_in(k_i, s),  s ∈ DRAW_*              (fan_out → DrawKeys)
+    per-run constant c  = normal(fold_in(sub-key, c)),  c ∈ IMU_CONST_* / BARO_CONST_*
+    noise sample k      = normal(fold_in(fold_in(sub-key, n), k)),  n ∈ IMU_NOISE_* / BARO_NOISE_*
+    DGPS fix of epoch k = fold_in(DrawKeys.gps_noise, k)
+
+=======================  ==  ==============================================================
+stream                   id  what it draws
+=======================  ==  ==============================================================
+DRAW_IMU_ERRORS           0  the IMU error constants (sub-streams ``IMU_CONST_*``)
+DRAW_IMU_NOISE            1  the IMU noise processes (sub-streams ``IMU_NOISE_*``)
+DRAW_INITIAL_NAV          2  the initial external-INS error δx0 (one (9,) normal)
+DRAW_BARO_ERRORS          3  the barometer constants (sub-streams ``BARO_CONST_*``)
+DRAW_BARO_NOISE           4  the barometer white noise (sub-stream ``BARO_NOISE_WHITE``)
+DRAW_GPS_NOISE            5  the DGPS white position noise (then ``fold_in(·, epoch)``)
+IMU_CONST_*              0…5 accel/gyro misalignment, scale factor, bias (one each)
+IMU_NOISE_*              0…6 accel/gyro white noise, Gauss–Markov and random-walk
+                             drivers, and the stationary Gauss–Markov start
+BARO_CONST_*             0…2 static-pressure bias, scale factor, altitude bias
+BARO_NOISE_WHITE          0  barometer white noise
+=======================  ==  ==============================================================
+
+This module stands on the floor just above the mathematics: it imports JAX
+only, so every model and study can use it.
+
+Example:
+    >>> import jax
+    >>> from jaxnav import streams
+    >>> keys = streams.fan_out(jax.random.key(0), 3)
+    >>> k3 = jax.random.fold_in(jax.random.key(0), 3)
+    >>> same = jax.random.fold_in(k3, streams.DRAW_IMU_NOISE)
+    >>> bool((jax.random.key_data(keys.imu_noise) == jax.random.key_data(same)).all())
+    True
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "DRAW_IMU_ERRORS",
+    "DRAW_IMU_NOISE",
+    "DRAW_INITIAL_NAV",
+    "DRAW_BARO_ERRORS",
+    "DRAW_BARO_NOISE",
+    "DRAW_GPS_NOISE",
+    "IMU_CONST_ACCEL_MISALIGNMENT",
+    "IMU_CONST_GYRO_MISALIGNMENT",
+    "IMU_CONST_ACCEL_SCALE_FACTOR",
+    "IMU_CONST_GYRO_SCALE_FACTOR",
+    "IMU_CONST_ACCEL_BIAS",
+    "IMU_CONST_GYRO_BIAS",
+    "IMU_NOISE_ACCEL_WHITE",
+    "IMU_NOISE_GYRO_WHITE",
+    "IMU_NOISE_ACCEL_GM",
+    "IMU_NOISE_GYRO_GM",
+    "IMU_NOISE_ACCEL_RW",
+    "IMU_NOISE_GYRO_RW",
+    "IMU_NOISE_GM_INIT",
+    "BARO_CONST_PRESSURE_BIAS",
+    "BARO_CONST_SCALE_FACTOR",
+    "BARO_CONST_ALT_BIAS",
+    "BARO_NOISE_WHITE",
+    "LEVELS",
+    "DrawKeys",
+    "draw_key",
+    "fan_out",
+    "constant_normal",
+    "counter_normal",
+]
+
+# --- level 1: sub-keys of a draw's key k_i = fold_in(master, i) -----------------------
+
+DRAW_IMU_ERRORS = 0
+"""Sub-key of the IMU error constants (:func:`jaxnav.nav.imu.draw_imu_errors`)."""
+DRAW_IMU_NOISE = 1
+"""Sub-key of the IMU noise processes (:func:`jaxnav.nav.imu.imu_measure`)."""
+DRAW_INITIAL_NAV = 2
+"""Sub-key of the initial external-INS error δx0 (δp_NED, δv_NED, ψ)."""
+DRAW_BARO_ERRORS = 3
+"""Sub-key of the barometer constants (:func:`jaxnav.nav.baro.draw_baro_errors`)."""
+DRAW_BARO_NOISE = 4
+"""Sub-key of the barometer white noise (:func:`jaxnav.nav.baro.baro_measure`)."""
+DRAW_GPS_NOISE = 5
+"""Sub-key of the DGPS white position noise (epoch k: ``fold_in(·, k)``)."""
+
+# --- level 2a: the IMU error constants, fold_in(imu_errors_key, id) ------------------
+
+IMU_CONST_ACCEL_MISALIGNMENT = 0
+"""Accelerometer triad misalignment θ_a."""
+IMU_CONST_GYRO_MISALIGNMENT = 1
+"""Gyro triad misalignment θ_g."""
+IMU_CONST_ACCEL_SCALE_FACTOR = 2
+"""Accelerometer scale-factor errors s_a."""
+IMU_CONST_GYRO_SCALE_FACTOR = 3
+"""Gyro scale-factor errors s_g."""
+IMU_CONST_ACCEL_BIAS = 4
+"""Accelerometer turn-on bias b_a."""
+IMU_CONST_GYRO_BIAS = 5
+"""Gyro turn-on bias b_g."""
+
+# --- level 2b: the IMU noise streams, fold_in(fold_in(imu_noise_key, id), k) ---------
+
+IMU_NOISE_ACCEL_WHITE = 0
+"""Accelerometer white noise w_a,k."""
+IMU_NOISE_GYRO_WHITE = 1
+"""Gyro white noise w_g,k."""
+IMU_NOISE_ACCEL_GM = 2
+"""Drivers η_k of the accelerometer Gauss–Markov bias."""
+IMU_NOISE_GYRO_GM = 3
+"""Drivers η_k of the gyro Gauss–Markov bias."""
+IMU_NOISE_ACCEL_RW = 4
+"""Drivers of the accelerometer bias random walk."""
+IMU_NOISE_GYRO_RW = 5
+"""Drivers of the gyro bias random walk."""
+IMU_NOISE_GM_INIT = 6
+"""Stationary initial Gauss–Markov states (sample 0: accelerometers, 1: gyros)."""
+
+# --- level 2c: the barometer constants, fold_in(baro_errors_key, id) -----------------
+
+BARO_CONST_PRESSURE_BIAS = 0
+"""Static-pressure bias δp."""
+BARO_CONST_SCALE_FACTOR = 1
+"""Altitude scale-factor error s."""
+BARO_CONST_ALT_BIAS = 2
+"""Altitude bias b."""
+
+# --- level 2d: the barometer noise, fold_in(fold_in(baro_noise_key, id), k) ----------
+
+BARO_NOISE_WHITE = 0
+"""Barometer white noise σ_n z_k."""
+
+
+def _level(prefix: str) -> dict[str, int]:
+    ids = {name[len(prefix):].lower(): value for name, value in globals().items()
+           if name.startswith(prefix) and isinstance(value, int)}
+    seen: dict[int, str] = {}
+    for name, value in ids.items():
+        if value in seen:
+            raise AssertionError(f"streams: {prefix}{name.upper()} and {prefix}{seen[value].upper()} share id {value}")
+        seen[value] = name
+    return ids
+
+
+LEVELS: dict[str, dict[str, int]] = {
+    prefix.rstrip("_"): _level(prefix)
+    for prefix in ("DRAW_", "IMU_CONST_", "IMU_NOISE_", "BARO_CONST_", "BARO_NOISE_")
+}
+"""Every stream id by level: ``LEVELS["IMU_CONST"]["accel_bias"] == IMU_CONST_ACCEL_BIAS``.
+
+Ids are unique within a level (checked when the module loads); streams of
+different levels live under different keys and may share a number.
+"""
+
+
+class DrawKeys(NamedTuple):
+    """The named sub-keys of one draw (field f = fold_in(k_i, DRAW_F)).
+
+    Attributes:
+        imu_errors: key of the IMU error constants (:data:`DRAW_IMU_ERRORS`).
+        imu_noise: key of the IMU noise processes (:data:`DRAW_IMU_NOISE`).
+        initial_nav: key of the initial external-INS error (:data:`DRAW_INITIAL_NAV`).
+        baro_errors: key of the barometer constants (:data:`DRAW_BARO_ERRORS`).
+        baro_noise: key of the barometer noise (:data:`DRAW_BARO_NOISE`).
+        gps_noise: key of the DGPS noise (:data:`DRAW_GPS_NOISE`).
+    """
+
+    imu_errors: jax.Array
+    imu_noise: jax.Array
+    initial_nav: jax.Array
+    baro_errors: jax.Array
+    baro_noise: jax.Array
+    gps_noise: jax.Array
+
+
+def draw_key(master_key, draw_index) -> jax.Array:
+    """The key of draw i: k_i = fold_in(master, i).
+
+    Args:
+        master_key: the study's master PRNG key.
+        draw_index: global draw index i (int ≥ 0, may be traced).
+
+    Returns:
+        the draw's PRNG key.
+    """
+    return jax.random.fold_in(master_key, draw_index)
+
+
+def fan_out(master_key, draw_index) -> DrawKeys:
+    """The named sub-keys of draw i: fold_in(fold_in(master, i), DRAW_*).
+
+    Unused sub-keys cost nothing under ``jit`` (they are dead code).
+
+    Args:
+        master_key: the study's master PRNG key.
+        draw_index: global draw index i (int ≥ 0, may be traced).
+
+    Returns:
+        :class:`DrawKeys`.
+    """
+    k_i = draw_key(master_key, draw_index)
+    sub = lambda s: jax.random.fold_in(k_i, s)  # noqa: E731
+    return DrawKeys(
+        imu_errors=sub(DRAW_IMU_ERRORS),
+        imu_noise=sub(DRAW_IMU_NOISE),
+        initial_nav=sub(DRAW_INITIAL_NAV),
+        baro_errors=sub(DRAW_BARO_ERRORS),
+        baro_noise=sub(DRAW_BARO_NOISE),
+        gps_noise=sub(DRAW_GPS_NOISE),
+    )
+
+
+def constant_normal(key, stream: int, shape=(3,)) -> jax.Array:
+    """Standard normal of a per-run constant: z = normal(fold_in(key, stream)).
+
+    Args:
+        key: the sensor's constants key (e.g. :attr:`DrawKeys.imu_errors`).
+        stream: its named id (e.g. :data:`IMU_CONST_ACCEL_BIAS`).
+        shape: static shape of z.
+
+    Returns:
+        float64 array of ``shape``, N(0, 1) entries.
+    """
+    return jax.random.normal(jax.random.fold_in(key, stream), shape, dtype=jnp.float64)
+
+
+def counter_normal(key, stream: int, k, shape=(3,)) -> jax.Array:
+    """Standard normal sample k of noise stream ``stream``: normal(fold_in(fold_in(key, stream), k)).
+
+    Counter-based: the value depends only on (key, stream, k), never on how
+    many other samples were drawn before or beside it.
+
+    Args:
+        key: the sensor's noise key (e.g. :attr:`DrawKeys.imu_noise`).
+        stream: its named id (e.g. :data:`IMU_NOISE_ACCEL_WHITE`).
+        k: sample counter (int, may be traced).
+        shape: static shape of the sample.
+
+    Returns:
+        float64 array of ``shape``, N(0, 1) entries.
+    """
+    sub = jax.random.fold_in(jax.random.fold_in(key, stream), k)
+    return jax.random.normal(sub, shape, dtype=jnp.float64)

@@ -1,0 +1,194 @@
+"""One setup: a scenario turned into the closed loop's SI kernel inputs, once.
+
+:func:`closed_loop_setup` converts a :class:`jaxnav.scenario.Scenario` (degrees,
+datasheet units, file sections) into the :class:`jaxnav.sim.SimSetup` that
+the closed loop takes — the static :class:`~jaxnav.sim.SimConfig` (solver,
+major step, subsystems), the :class:`~jaxnav.sim.SimParams` (aircraft,
+autopilot, guidance and GCAS, route, terrain, supervisor thresholds, envelope,
+baro loop) and the :class:`~jaxnav.sim.SimInit` (initial state from
+:func:`initial_condition`, sensor-error specs, initial INS error) — and
+:func:`run_scenario` flies it. Every study (Monte Carlo, fusion, the command
+line) starts from here, so a scenario field means the same everywhere
+(``docs/architecture.md``, "Floors").
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxnav import control, sim
+from jaxnav._config import f64 as _f
+from jaxnav.aircraft import F16Controls, F16Params, F16State
+from jaxnav.aircraft.trim import trim_level
+from jaxnav.math import earth, rotations
+from jaxnav.nav.strapdown import NavState, baro_gains
+from jaxnav.nav.supervisor import SupervisorThresholds
+from jaxnav.sim import (
+    BARO_TIME_CONSTANT_S,
+    RunResult,
+    SimConfig,
+    SimInit,
+    SimParams,
+    SimSetup,
+    strongly_typed,
+    default_envelope,
+)
+
+__all__ = ["check_scenario", "initial_condition", "closed_loop_setup", "run_scenario"]
+
+
+def check_scenario(func: str, name: str, scenario, allowed: str = "a jaxnav.scenario.Scenario"):
+    """``scenario`` must be a :class:`jaxnav.scenario.Scenario` (a name or path is not loaded here)."""
+    from jaxnav.scenario import Scenario
+
+    if isinstance(scenario, Scenario):
+        return
+    hint = ""
+    if hasattr(scenario, "__fspath__") or (isinstance(scenario, str) and scenario.strip().lower().endswith(".toml")):
+        hint = f"; load the file first: jaxnav.scenario.load_scenario({str(scenario)!r})"
+    elif isinstance(scenario, str):
+        hint = (f"; load it first: jaxnav.scenario.load_example({scenario!r}) for a shipped example, "
+                f"jaxnav.scenario.load_scenario(path) for a file")
+    raise ValueError(f"{func}: {name} must be {allowed}, got {type(scenario).__name__} "
+                     f"{scenario!r:.80}{hint}")
+
+
+def initial_condition(scenario, ac_params: F16Params | None = None) -> tuple[F16State, NavState, F16Controls]:
+    """The aircraft state, true navigation state and controls at t = 0 of a scenario.
+
+    A wings-level trim (:func:`jaxnav.aircraft.trim.trim_level`) at the airspeed
+    V = |v_B|, the altitude and the heading ψ, with gravity |g_pb(l0, h0)|
+    of the start point, gives the controls u0 (held until the first
+    autopilot sample and, with ``open_loop``, for the whole run), the
+    actuator positions (at their commands) and the engine power. Then, by
+    ``scenario.initial.start`` (:class:`jaxnav.scenario.InitialState`):
+
+    * ``"given"``: (U, V, W) and (P, Q, R) as written, C_bl = C(ψ, θ, φ)
+      of the written Euler angles (thesis (2.8)), v_L = C_bl v_B
+      (:meth:`jaxnav.scenario.Scenario.initial_state_si`); the engine power
+      state is ``initial.power_percent`` when given, else the trim's;
+    * ``"trim"``: the trim's state: v_B = V (cos α cos β, sin β, sin α cos β),
+      P = Q = R = 0, C_bl of the trim's Euler angles (ψ, θ = α, 0),
+      v_L = C_bl v_B.
+
+    The position is the scenario's latitude, longitude and altitude.
+
+    Args:
+        scenario: a :class:`jaxnav.scenario.Scenario`.
+        ac_params: :class:`jaxnav.aircraft.F16Params` (default the scenario's).
+
+    Returns:
+        (:class:`jaxnav.aircraft.F16State`, :class:`jaxnav.nav.strapdown.NavState`,
+        :class:`jaxnav.aircraft.F16Controls`).
+
+    Raises:
+        ValueError: if ``scenario`` is not a Scenario, or no trim exists at V and h0.
+    """
+    check_scenario("initial_condition", "scenario", scenario)
+    if ac_params is None:
+        ac_params = scenario.aircraft_params()
+    si = scenario.initial_state_si()
+    ini = scenario.initial
+    g0 = float(jnp.linalg.norm(earth.gravity_ned_mps2(si.lat_rad, si.alt_m)))
+    vt = float(jnp.linalg.norm(si.vel_body_mps))
+    try:
+        tr = trim_level(vt, float(si.alt_m), ac_params, yaw_rad=float(si.yaw_rad), g_mps2=g0)
+    except ValueError as exc:
+        raise ValueError(f"initial_condition: the initial controls (initial.start = {ini.start!r}) come from a "
+                         f"level trim at |initial.vel_body_mps| and initial.alt_m: {exc}") from None
+    if ini.start == "trim":
+        ac0 = tr.state.f16
+        e = tr.state.euler_rad
+        C_bl = rotations.euler_to_dcm(e[0], e[1], e[2])
+        vel_ned = C_bl @ ac0.vel_b_mps
+    elif ini.start == "given":
+        power = tr.state.f16.power_pct if ini.power_percent is None else _f(ini.power_percent)
+        ac0 = tr.state.f16._replace(vel_b_mps=si.vel_body_mps, omega_b_radps=si.omega_b_radps, power_pct=power)
+        C_bl, vel_ned = si.C_bl, si.vel_ned_mps
+    else:
+        raise ValueError(f"initial_condition: initial.start must be 'given' or 'trim', got {ini.start!r}")
+    nav0 = NavState(si.lat_rad, si.lon_rad, si.alt_m, vel_ned, C_bl)
+    return ac0, nav0, tr.controls
+
+
+def closed_loop_setup(scenario, **config_overrides) -> SimSetup:
+    """Config, params and initial condition of a :class:`jaxnav.scenario.Scenario`.
+
+    The initial aircraft state, true INS state and controls are
+    :func:`initial_condition`'s (``initial.start = "given"``: the scenario's
+    position, attitude, body velocity, body rates; ``"trim"``: a wings-level
+    trim at |v_B|); the supervisor starts at the true INS' position and
+    attitude and the external INS at it plus the drawn initial error
+    (:func:`jaxnav.sim.init_sim_state`, :func:`jaxnav.sim.draw_inputs`). The autopilot's
+    integrators start at zero and its sample time is T.
+
+    Args:
+        scenario: a :class:`jaxnav.scenario.Scenario` (from
+            :func:`jaxnav.scenario.load_example` or :func:`jaxnav.scenario.load_scenario`).
+        config_overrides: :class:`jaxnav.sim.SimConfig` fields to replace (e.g. ``solver``).
+
+    Returns:
+        :class:`jaxnav.sim.SimSetup`.
+
+    Raises:
+        ValueError: if ``scenario`` is not a Scenario (e.g. a name or a path).
+    """
+    check_scenario("closed_loop_setup", "scenario", scenario)
+    sc = scenario
+    si = sc.initial_state_si()
+    sub = sc.simulation.subsystems
+    cfg = dict(
+        solver=sc.solver(),
+        dt_s=float(sc.simulation.major_step_s),
+        true_ins=bool(sub.true_ins),
+        supervisor=bool(sub.supervisor),
+        external_ins=bool(sub.external_ins),
+        ground_detection=bool(sub.ground_detection),
+        fly_on_estimated_nav=bool(sub.fly_on_estimated_nav),
+        baro_aiding=bool(getattr(sub, "baro_aiding", False)),
+    )
+    cfg.update(config_overrides)
+    config = SimConfig(**cfg)
+    ac_params = sc.aircraft_params()
+    ac0, nav0, u0 = initial_condition(sc, ac_params)
+    ap = control.default_autopilot_params(ac_params)._replace(dt_s=_f(config.dt_s))
+    ins = sc.ins_error_spec()
+    mean = jnp.concatenate([ins.pos_ned_m.mean, ins.vel_ned_mps.mean, ins.psi_rad.mean])
+    std = jnp.concatenate([ins.pos_ned_m.std, ins.vel_ned_mps.std, ins.psi_rad.std])
+    params = SimParams(
+        aircraft=ac_params,
+        autopilot=ap,
+        guidance=sc.guidance_params(),
+        route=sc.route_pytree(),
+        terrain=sc.terrain_grid(),
+        thresholds=SupervisorThresholds(),
+        envelope=default_envelope(),
+        open_loop=jnp.zeros((), bool),
+        baro_gains=baro_gains(BARO_TIME_CONSTANT_S, si.lat_rad, si.alt_m),
+    )
+    init = SimInit(ac0, nav0, u0, sc.imu_spec(), mean, std, sc.baro_spec())
+    return SimSetup(config, strongly_typed(params), strongly_typed(init))
+
+
+def run_scenario(scenario, *, max_time_s: float, decimate: int = 1, key=None, draw_index=0) -> RunResult:
+    """Fly one draw of a scenario: :func:`closed_loop_setup` then :func:`jaxnav.sim.run`.
+
+    Args:
+        scenario: a :class:`jaxnav.scenario.Scenario`.
+        max_time_s: simulated time [s] (> 0; at least one logged interval).
+        decimate: major steps per logged interval (≥ 1).
+        key: master PRNG key (default ``jax.random.key(scenario.montecarlo.seed)``).
+        draw_index: the draw's global index i (its sensor errors; ``docs/architecture.md``, "Random streams").
+
+    Returns:
+        :class:`jaxnav.sim.RunResult` (log rows at t = 0, decimate · T, …).
+
+    Raises:
+        ValueError: if ``scenario`` is not a Scenario, or for a bad ``max_time_s`` or ``decimate``.
+    """
+    check_scenario("run_scenario", "scenario", scenario)
+    if key is None:
+        key = jax.random.key(int(scenario.montecarlo.seed))
+    return sim.run(closed_loop_setup(scenario), max_time_s=max_time_s, decimate=decimate, key=key,
+                   draw_index=draw_index)  # fmt: skip
