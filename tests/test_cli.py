@@ -32,8 +32,11 @@ def test_demo_runs_and_writes_all_figures(tmp_path, capsys):
     # The trim converged and the open-loop flights stayed near the trim speed.
     assert "residual" in out and "after 2 s: airspeed" in out
     assert "max over t > 10 s of |RMS/sigma - 1|" in out
-    # Step 5: the study of simple_ins on the Jacksboro terrain, its summary and the preliminary path's report.
-    assert "[5] Monte Carlo study of the shipped scenario simple_ins on the Jacksboro terrain" in out
+    # Step 1, before the models underneath: the study of simple_ins on the Jacksboro terrain, its summary and
+    # the preliminary path's report.
+    assert "[1] Monte Carlo study of the shipped scenario simple_ins on the Jacksboro terrain" in out
+    assert out.index("[1] Monte Carlo study") < out.index("[2] INS error study") < out.index("[3] F-16") \
+        < out.index("[5] Arenstorf orbit")
     assert f"Monte Carlo study of 'simple_ins_tactical_imu': {MC_DRAWS} draws (seed 0), {MC_DRAWS} in the statistics" in out
     assert "Preliminary flight path over terrain 'jacksboro'" in out
 
