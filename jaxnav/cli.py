@@ -552,6 +552,9 @@ def _montecarlo(args) -> int:
         raise CliError(f"montecarlo: the scenario's montecarlo.chunk_size = {sc.montecarlo.chunk_size} is not a "
                        f"multiple of --lanes {args.lanes}; allowed: give --chunk (a multiple of --lanes) or change "
                        "the scenario")  # fmt: skip
+    if args.truth == "shared" and montecarlo.per_draw_truth_reason(sc):
+        raise CliError(f"montecarlo: --truth shared is not possible for {sc.name!r} because "
+                       f"{montecarlo.per_draw_truth_reason(sc)}; allowed: --truth auto or per_draw")  # fmt: skip
     reason = montecarlo.identical_draws_reason(sc) if args.n > 1 else None
     if reason and not args.force:
         raise CliError(f"montecarlo: all {args.n} draws of {sc.name!r} would be identical because {reason}, so the "
@@ -564,7 +567,7 @@ def _montecarlo(args) -> int:
     try:
         res = montecarlo.run_study(
             sc, args.n, out, max_time_s=args.max_time, decimate=args.decimate, chunk_size=args.chunk, lanes=args.lanes,
-            devices=devices, seed=args.seed, force=args.force,
+            devices=devices, seed=args.seed, force=args.force, truth=args.truth,
             # under jax.distributed the study takes this process' share from JAX itself
             process_index=None if args.coordinator else args.process_index,
             process_count=None if args.coordinator else args.process_count,
@@ -701,6 +704,10 @@ def _main(argv: list[str]) -> int:
     p_mc.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                       help="start jax.distributed with this coordinator (process 0's address), --process-count "
                            "processes, this one --process-index")  # fmt: skip
+    p_mc.add_argument("--truth", choices=("auto", "shared", "per_draw"), default="auto",
+                      help="auto (default): fly the truth once when no draw can change it and run only the draws' "
+                           "sensor chains along it; shared or per_draw force one (per_draw: every draw flies the "
+                           "whole loop)")  # fmt: skip
     p_mc.add_argument("--force", action="store_true",
                       help="run a study even when all its draws are identical (no random sensor errors)")
     p_mc.add_argument("--progress", action="store_true", help="progress lines even when not on a terminal")

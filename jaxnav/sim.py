@@ -116,6 +116,15 @@ __all__ = [
     "sim_step",
     "simulate",
     "run",
+    "TruthStep",
+    "HealthFlags",
+    "health_flags",
+    "Truth",
+    "SensorState",
+    "SensorRun",
+    "truth_config",
+    "fly_truth",
+    "simulate_sensors",
 ]
 
 _F = jnp.float64
@@ -594,6 +603,23 @@ def draw_inputs(init: SimInit, key, draw_index=0) -> tuple[StepInputs, NavState]
     return StepInputs(errors, keys.imu_noise, baro_errors, baro_key), ext0
 
 
+def _init_sensors(inputs: StepInputs, ext_nav0: NavState, params: SimParams, config: SimConfig):
+    """The sensor chain's state at t = 0: IMU noise state, external-INS solver state, baro loop."""
+    zeros3 = jnp.zeros(3, _F)
+    loop0 = BaroLoopState(_f(0.0))
+    if not config.external_ins:
+        ext_solver_state = None
+    elif config.baro_aiding:
+        if inputs.baro_errors is None or params.baro_gains is None:
+            raise ValueError("SimConfig.baro_aiding=True needs SimInit.baro_spec and SimParams.baro_gains")
+        ext_solver_state = config.solver.init(
+            _ext_field_baro, _f(0.0), (ext_nav0, loop0), (zeros3, zeros3, ext_nav0.alt_m, params.baro_gains)
+        )
+    else:
+        ext_solver_state = config.solver.init(_ext_field, _f(0.0), ext_nav0, (zeros3, zeros3))
+    return imu.init_imu_noise_state(inputs.imu_errors, inputs.noise_key), ext_solver_state, loop0
+
+
 def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params: SimParams, config: SimConfig) -> SimState:
     """The closed-loop state at t = 0 (k = 0, healthy, supervisor at the true INS).
 
@@ -610,19 +636,8 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
     nav0 = init.nav
     sup0 = supervisor_from_nav(nav0)
     y0 = (init.aircraft, nav0, sup0 if config.supervisor else None)
-    zeros3 = jnp.zeros(3, _F)
     solver_state = config.solver.init(_Field(config), _f(0.0), y0, (init.controls, params))
-    loop0 = BaroLoopState(_f(0.0))
-    if not config.external_ins:
-        ext_solver_state = None
-    elif config.baro_aiding:
-        if inputs.baro_errors is None or params.baro_gains is None:
-            raise ValueError("SimConfig.baro_aiding=True needs SimInit.baro_spec and SimParams.baro_gains")
-        ext_solver_state = config.solver.init(
-            _ext_field_baro, _f(0.0), (ext_nav0, loop0), (zeros3, zeros3, ext_nav0.alt_m, params.baro_gains)
-        )
-    else:
-        ext_solver_state = config.solver.init(_ext_field, _f(0.0), ext_nav0, (zeros3, zeros3))
+    imu_noise, ext_solver_state, loop0 = _init_sensors(inputs, ext_nav0, params, config)
     health = Health(
         crashed=jnp.zeros((), bool),
         crash_time_s=_f(jnp.inf),
@@ -638,7 +653,7 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
         true_nav=nav0,
         supervisor=sup0,
         ext_nav=ext_nav0,
-        imu_noise=imu.init_imu_noise_state(inputs.imu_errors, inputs.noise_key),
+        imu_noise=imu_noise,
         guidance=guidance.init_guidance_state(),
         autopilot=control.init_autopilot_state(),
         controls=init.controls,
@@ -691,42 +706,82 @@ def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
-def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: SimConfig) -> tuple[SimState, SimLog]:
-    """One major step [t_k, t_k + T] of the hybrid closed loop (module docstring, thesis §3).
+def _sensor_step(ext_nav: NavState, imu_noise, ext_solver_state, baro_loop, f_b, w_ib, alt_m, k, inputs: StepInputs,
+                 params: SimParams, config: SimConfig):
+    """Step 3 of :func:`sim_step`: the external INS over [t_k, t_k + T] on the measured held sample.
 
-    1. guidance_step → command_from_guidance → autopilot_step on the true
-       (or, with ``fly_on_estimated_nav``, the external INS') position,
-       velocity and attitude at t_k; controls u_k held over the step (the
-       initial controls when ``params.open_loop``);
-    2. truth: y(t_k + T) = solver.step(ẏ = F(y; u_k)) for y = (aircraft,
-       true INS, supervisor) with the joint field F of thesis (2.28),
-       (2.6)/(2.7)/(2.15), (2.29)/(2.39), where g_b = C_lb g_pb and the true
-       INS is driven continuously by (f_b, ω_ib) =
-       ideal_imu_from_body_motion(true INS, v_B, v̇_B, ω_lb) (thesis (3.9));
-       then C_bl ← orth(C_bl) (thesis §2.1.3) and q ← q/|q|;
-    3. sensors (thesis §3.5): (f̄_b, ω̄_ib) = the constant sample that
-       carries the mechanisation from the true INS state at t_k to its
-       attitude and velocity at t_k + T (:func:`ideal_held_sample`: what an
-       incremental IMU's Δθ/T, Δv/T with exact coning/sculling compensation
-       delivers), (f̃_k, ω̃_k) = imu_measure(f̄_b, ω̄_ib, errors, noise_key, k, T);
-       external INS: x̂(t_k + T) = solver.step(ẋ̂ = strapdown(x̂; f̃_k, ω̃_k))
-       over the same interval, then C_bl ← orth(C_bl); with ``baro_aiding``
-       the third-order baro-inertial loop runs on the barometer sample
-       h̃_k = baro_measure(h(t_k)) (thesis §3.6) held over the step;
-    4. health: crashed ⇔ h − h_terrain(l, L) < 0 (crash time interpolated
-       linearly in the step), non-finite, supervisor warning (thesis §6.1),
-       envelope exit, circling, route end; an inactive trajectory keeps its
-       state (frozen).
+    (f̃_k, ω̃_k) = imu_measure(f̄_b, ω̄_ib, errors, noise_key, k, T) (thesis §3.5);
+    x̂(t_k + T) = solver.step(ẋ̂ = strapdown(x̂; f̃_k, ω̃_k)), then C_bl ← orth(C_bl)
+    (thesis §2.1.3); with ``baro_aiding`` the third-order baro-inertial loop on
+    h̃_k = baro_measure(h(t_k)) (thesis §3.6) held over the step. The one
+    implementation of the sensor chain: the full loop (:func:`sim_step`) and
+    the shared-truth chain (:func:`simulate_sensors`) both call it.
 
     Args:
-        state: :class:`SimState` at t_k.
+        ext_nav, imu_noise, ext_solver_state, baro_loop: the draw's sensor-chain state at t_k.
+        f_b, w_ib: the ideal held sample of the step (:func:`ideal_held_sample`) [m/s², rad/s].
+        alt_m: true height at t_k [m] (the barometer's input).
+        k: () int32 major-step counter.
         inputs: :class:`StepInputs` of the draw.
-        params: :class:`SimParams`.
-        config: static :class:`SimConfig`.
 
     Returns:
-        (:class:`SimState` at t_k + T, :class:`SimLog` row at t_k + T).
+        (external INS at t_k + T, IMU noise state at sample k + 1, solver state, baro loop state).
     """
+    T = _f(config.dt_s)
+    t0 = k.astype(_F) * T
+    f_meas, w_meas, noise_next = imu.imu_measure(f_b, w_ib, inputs.imu_errors, inputs.noise_key, k, T, imu_noise)
+    if config.baro_aiding:
+        h_baro = baro.baro_measure(alt_m, inputs.baro_errors, inputs.baro_key, k)
+        ext_args = (f_meas, w_meas, h_baro, params.baro_gains)
+        ey0 = (ext_nav, baro_loop)
+        estate = config.solver.reset(_ext_field_baro, t0, ey0, ext_args, ext_solver_state)
+        (ext1, loop1), estate = config.solver.step(_ext_field_baro, t0, t0 + T, ey0, ext_args, estate)
+    else:
+        ext_args = (f_meas, w_meas)
+        estate = config.solver.reset(_ext_field, t0, ext_nav, ext_args, ext_solver_state)
+        ext1, estate = config.solver.step(_ext_field, t0, t0 + T, ext_nav, ext_args, estate)
+        loop1 = baro_loop
+    return renormalize(ext1), noise_next, estate, loop1
+
+
+class TruthStep(NamedTuple):
+    """What the sensor chain needs of the truth's major step k (leading axis k when stacked).
+
+    Attributes:
+        f_b_mps2: (3,) ideal held specific force of the step (:func:`ideal_held_sample`).
+        w_ib_radps: (3,) ideal held angular rate of the step.
+        alt_m: () true height at t_k [m] (the barometer's input).
+        active: () bool, the truth was active at t_k (before the step).
+        finite: () bool, the truth's step produced a finite state.
+        flags: :class:`HealthFlags` of the truth after the step.
+    """
+
+    f_b_mps2: jax.Array
+    w_ib_radps: jax.Array
+    alt_m: jax.Array
+    active: jax.Array
+    finite: jax.Array
+    flags: "HealthFlags"
+
+
+class HealthFlags(NamedTuple):
+    """The sticky health flags a study reports per draw (:class:`Health` without times and maxima)."""
+
+    crashed: jax.Array
+    nonfinite: jax.Array
+    supervisor_warning: jax.Array
+    envelope_exit: jax.Array
+    circling: jax.Array
+    finished: jax.Array
+
+
+def health_flags(h: Health) -> HealthFlags:
+    """The :class:`HealthFlags` of a :class:`Health`."""
+    return HealthFlags(h.crashed, h.nonfinite, h.supervisor.warning, h.envelope_exit, h.circling, h.finished)
+
+
+def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimConfig, record: bool = False):
+    """:func:`sim_step` without its log row; with ``record`` also the step's :class:`TruthStep`."""
     T = _f(config.dt_s)
     t0 = state.k.astype(_F) * T
     ac, tn = state.aircraft, state.true_nav
@@ -759,23 +814,12 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
     sup1 = state.supervisor if sup1 is None else renormalize_supervisor(sup1)
 
     # 3. sensors and external INS over the same step
-    if config.external_ins:
+    if config.external_ins or record:
         f_b, w_ib = ideal_held_sample(tn, tn1, T)
-        f_meas, w_meas, noise_next = imu.imu_measure(
-            f_b, w_ib, inputs.imu_errors, inputs.noise_key, state.k, T, state.imu_noise
-        )
-        if config.baro_aiding:
-            h_baro = baro.baro_measure(tn.alt_m, inputs.baro_errors, inputs.baro_key, state.k)
-            ext_args = (f_meas, w_meas, h_baro, params.baro_gains)
-            ey0 = (state.ext_nav, state.baro_loop)
-            estate = config.solver.reset(_ext_field_baro, t0, ey0, ext_args, state.ext_solver_state)
-            (ext1, loop1), estate = config.solver.step(_ext_field_baro, t0, t0 + T, ey0, ext_args, estate)
-        else:
-            ext_args = (f_meas, w_meas)
-            estate = config.solver.reset(_ext_field, t0, state.ext_nav, ext_args, state.ext_solver_state)
-            ext1, estate = config.solver.step(_ext_field, t0, t0 + T, state.ext_nav, ext_args, estate)
-            loop1 = state.baro_loop
-        ext1 = renormalize(ext1)
+    if config.external_ins:
+        ext1, noise_next, estate, loop1 = _sensor_step(state.ext_nav, state.imu_noise, state.ext_solver_state,
+                                                       state.baro_loop, f_b, w_ib, tn.alt_m, state.k, inputs, params,
+                                                       config)  # fmt: skip
     else:
         noise_next, ext1, estate = state.imu_noise, state.ext_nav, state.ext_solver_state
         loop1 = state.baro_loop
@@ -818,7 +862,8 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
         health=h,
         baro_loop=loop1,
     )
-    finite = _all_finite((ac1, tn1, sup1, ext1))
+    finite_truth = _all_finite((ac1, tn1, sup1))
+    finite = finite_truth & _all_finite(ext1) if config.external_ins else finite_truth
     crashed = h.crashed | hit
     health1 = Health(
         crashed=crashed,
@@ -830,14 +875,55 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
         finished=h.finished | gstate.finished,
         active=h.active & finite & ~crashed & ~gstate.finished,
     )
-    new = new._replace(health=health1)
     # a finite step of an active trajectory is taken; otherwise the old state stays
     take = h.active & finite
-    stepped = jax.tree_util.tree_map(lambda a, b: jnp.where(take, a, b), new._replace(health=h), state._replace(health=h))
+    stepped = jax.tree_util.tree_map(lambda a, b: jnp.where(take, a, b), new, state)
     health_out = jax.tree_util.tree_map(lambda a, b: jnp.where(h.active, a, b), health1, h)
     next_state = stepped._replace(health=health_out)
+    if not record:
+        return next_state, None
+    return next_state, TruthStep(f_b, w_ib, tn.alt_m, h.active, finite_truth, health_flags(health_out))
 
-    log = _log_row(next_state, params, config, t0 + T)
+
+def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: SimConfig) -> tuple[SimState, SimLog]:
+    """One major step [t_k, t_k + T] of the hybrid closed loop (module docstring, thesis §3).
+
+    1. guidance_step → command_from_guidance → autopilot_step on the true
+       (or, with ``fly_on_estimated_nav``, the external INS') position,
+       velocity and attitude at t_k; controls u_k held over the step (the
+       initial controls when ``params.open_loop``);
+    2. truth: y(t_k + T) = solver.step(ẏ = F(y; u_k)) for y = (aircraft,
+       true INS, supervisor) with the joint field F of thesis (2.28),
+       (2.6)/(2.7)/(2.15), (2.29)/(2.39), where g_b = C_lb g_pb and the true
+       INS is driven continuously by (f_b, ω_ib) =
+       ideal_imu_from_body_motion(true INS, v_B, v̇_B, ω_lb) (thesis (3.9));
+       then C_bl ← orth(C_bl) (thesis §2.1.3) and q ← q/|q|;
+    3. sensors (thesis §3.5): (f̄_b, ω̄_ib) = the constant sample that
+       carries the mechanisation from the true INS state at t_k to its
+       attitude and velocity at t_k + T (:func:`ideal_held_sample`: what an
+       incremental IMU's Δθ/T, Δv/T with exact coning/sculling compensation
+       delivers), (f̃_k, ω̃_k) = imu_measure(f̄_b, ω̄_ib, errors, noise_key, k, T);
+       external INS: x̂(t_k + T) = solver.step(ẋ̂ = strapdown(x̂; f̃_k, ω̃_k))
+       over the same interval, then C_bl ← orth(C_bl); with ``baro_aiding``
+       the third-order baro-inertial loop runs on the barometer sample
+       h̃_k = baro_measure(h(t_k)) (thesis §3.6) held over the step;
+    4. health: crashed ⇔ h − h_terrain(l, L) < 0 (crash time interpolated
+       linearly in the step), non-finite, supervisor warning (thesis §6.1),
+       envelope exit, circling, route end; an inactive trajectory keeps its
+       state (frozen).
+
+    Args:
+        state: :class:`SimState` at t_k.
+        inputs: :class:`StepInputs` of the draw.
+        params: :class:`SimParams`.
+        config: static :class:`SimConfig`.
+
+    Returns:
+        (:class:`SimState` at t_k + T, :class:`SimLog` row at t_k + T).
+    """
+    next_state, _ = _step(state, inputs, params, config)
+    T = _f(config.dt_s)
+    log = _log_row(next_state, params, config, state.k.astype(_F) * T + T)
     return next_state, log
 
 
@@ -919,7 +1005,7 @@ def simulate(config: SimConfig, params: SimParams, init: SimInit, key, draw_inde
 
     @jax.checkpoint
     def inner(s, _):
-        s, _log = sim_step(s, inputs, params, config)
+        s, _ = _step(s, inputs, params, config)
         return s, None
 
     def outer(s, _):
@@ -938,6 +1024,187 @@ def simulate(config: SimConfig, params: SimParams, init: SimInit, key, draw_inde
 
 simulate_jit = jax.jit(simulate, static_argnames=("config", "n_log", "decimate"))
 """``jax.jit`` of :func:`simulate` (module level: compiled once per config, n_log, decimate and pytree structure)."""
+
+
+# ---------------------------------------------------------------------------
+# The truth flown once, the sensor chain per draw
+# ---------------------------------------------------------------------------
+
+
+class Truth(NamedTuple):
+    """A flight's truth, flown once for many sensor-error draws (:func:`fly_truth`).
+
+    Attributes:
+        steps: :class:`TruthStep` with leading axis k = 0 … n − 1 (n = n_log · decimate major steps).
+        nav: true INS :class:`NavState` at the logged times (n_log + 1 rows, row 0 at t = 0).
+        log: the truth's :class:`SimLog` (its external-INS error fields are zero).
+        health: final :class:`Health` of the truth.
+    """
+
+    steps: TruthStep
+    nav: NavState
+    log: SimLog
+    health: Health
+
+
+class SensorState(NamedTuple):
+    """One draw's sensor-chain state at t_k (:func:`simulate_sensors`).
+
+    Attributes:
+        ext_nav: external INS :class:`NavState`.
+        imu_noise: :class:`jaxnav.nav.imu.ImuNoiseState` at sample k.
+        ext_solver_state: the external INS' integrator state.
+        baro_loop: :class:`jaxnav.nav.strapdown.BaroLoopState`.
+        k: () int32 major-step counter of the draw (frozen with it).
+        active: () bool, the draw's own sensor chain is still finite.
+        flags: :class:`HealthFlags` of the draw so far.
+    """
+
+    ext_nav: NavState
+    imu_noise: imu.ImuNoiseState
+    ext_solver_state: Any
+    baro_loop: BaroLoopState
+    k: jax.Array
+    active: jax.Array
+    flags: HealthFlags
+
+
+class SensorRun(NamedTuple):
+    """Result of :func:`simulate_sensors`: the draw's log (the truth's, with its own INS errors) and flags."""
+
+    log: SimLog
+    flags: HealthFlags
+
+
+def truth_config(config: SimConfig) -> SimConfig:
+    """The configuration that flies a truth alone: ``config`` without the external INS (and its baro loop).
+
+    Raises:
+        ValueError: when ``config.fly_on_estimated_nav``: then the truth depends on the draw.
+    """
+    if config.fly_on_estimated_nav:
+        raise ValueError("the truth depends on the draw when SimConfig.fly_on_estimated_nav=True: "
+                         "fly every draw in the full loop (jaxnav.sim.simulate)")  # fmt: skip
+    return dataclasses.replace(config, external_ins=False, baro_aiding=False)
+
+
+def fly_truth(config: SimConfig, params: SimParams, init: SimInit, *, n_log: int, decimate: int = 1) -> Truth:
+    """Fly the truth of a flight once: aircraft, guidance, autopilot, true INS, supervisor (pure; jit it).
+
+    When the loop flies on the true navigation states
+    (``fly_on_estimated_nav`` off) nothing of a draw feeds the truth: the
+    IMU errors, IMU noise, barometer and initial INS error act on the
+    external INS only. So every draw's truth is this one, and a study needs
+    of it only what the sensor chain reads, per major step k
+    (:class:`TruthStep`): the ideal held IMU sample (f̄_b, ω̄_ib) of
+    :func:`ideal_held_sample`, the true height h(t_k) for the barometer,
+    whether the step was taken, and the health flags; and the true INS at
+    the logged times to form the errors. The steps are those of
+    :func:`sim_step` with the external INS off (the same function), so
+    :func:`simulate_sensors` along this truth reproduces :func:`simulate`
+    draw by draw.
+
+    Args:
+        config: static :class:`SimConfig` of the study (``fly_on_estimated_nav`` off).
+        params: :class:`SimParams`.
+        init: :class:`SimInit`.
+        n_log: static number of logged intervals (≥ 1).
+        decimate: static major steps per logged interval (≥ 1).
+
+    Returns:
+        :class:`Truth`.
+    """
+    cfg = truth_config(config)
+    inputs, _ = draw_inputs(init, jax.random.key(0), 0)
+    s0 = init_sim_state(init, inputs, init.nav, params, cfg)
+    T = _f(config.dt_s)
+
+    @jax.checkpoint
+    def inner(s, _):
+        return _step(s, inputs, params, cfg, record=True)
+
+    def outer(s, _):
+        s, rec = jax.lax.scan(inner, s, None, length=decimate)
+        return s, (rec, _log_row(s, params, cfg, s.k.astype(_F) * T), s.true_nav)
+
+    row0 = _log_row(s0, params, cfg, _f(0.0))
+    final, (rec, log, navs) = jax.lax.scan(outer, s0, None, length=n_log)
+    cat = lambda a, b: jnp.concatenate([a[None], b], axis=0)  # noqa: E731
+    log = jax.tree_util.tree_map(cat, row0, log)
+    log = log._replace(time_s=(jnp.arange(n_log + 1, dtype=_F) * float(decimate)) * T)
+    navs = jax.tree_util.tree_map(cat, init.nav, navs)
+    steps = jax.tree_util.tree_map(lambda a: a.reshape((n_log * decimate,) + a.shape[2:]), rec)
+    return Truth(steps, navs, log, final.health)
+
+
+def simulate_sensors(config: SimConfig, params: SimParams, init: SimInit, truth: Truth, key, draw_index=0, *,
+                     n_log: int, decimate: int = 1) -> SensorRun:
+    """Draw ``draw_index``'s sensor chain along a truth flown once (pure; ``vmap`` over ``draw_index``).
+
+    Per major step k, with the truth's row x_k of ``truth.steps``:
+
+        (x̂_{k+1}, noise_{k+1}) = sensor step(x̂_k; f̄_b,k, ω̄_ib,k, h_k, draw's errors)   (:func:`_sensor_step`)
+
+    taken while the truth's step is taken and the draw's chain is finite;
+    a draw whose external INS becomes non-finite is frozen there and keeps
+    the truth's flags of that step, with ``nonfinite`` raised — so its
+    flags are those of :func:`simulate` (after its failure its logged
+    errors differ: here the truth flies on). Logged errors:
+    nav_errors(x̂(t_j), truth.nav[j]). With the same config, params, init,
+    key, draw index, n_log and decimate, the result equals
+    :func:`simulate`'s draw (the same operations, in another compiled
+    program: equal to rounding).
+
+    Args:
+        config: static :class:`SimConfig` (the study's, external INS on).
+        params: :class:`SimParams`.
+        init: :class:`SimInit`.
+        truth: :class:`Truth` from :func:`fly_truth` with the same n_log, decimate.
+        key: master PRNG key.
+        draw_index: () int, the draw's global index i.
+        n_log, decimate: static, as :func:`simulate`.
+
+    Returns:
+        :class:`SensorRun`.
+    """
+    if not config.external_ins:
+        raise ValueError("simulate_sensors needs SimConfig.external_ins=True (the sensor chain is the external INS)")
+    inputs, ext0 = draw_inputs(init, key, draw_index)
+    noise0, est0, loop0 = _init_sensors(inputs, ext0, params, config)
+    no = jnp.zeros((), bool)
+    s0 = SensorState(ext0, noise0, est0, loop0, jnp.zeros((), jnp.int32), jnp.ones((), bool), HealthFlags(*(no,) * 6))
+
+    @jax.checkpoint
+    def inner(s, x):
+        ext1, noise1, est1, loop1 = _sensor_step(s.ext_nav, s.imu_noise, s.ext_solver_state, s.baro_loop, x.f_b_mps2,
+                                                 x.w_ib_radps, x.alt_m, s.k, inputs, params, config)  # fmt: skip
+        finite = _all_finite(ext1)
+        live = s.active & x.active  # the full loop's health.active before the step
+        take = live & x.finite & finite
+        new = SensorState(ext1, noise1, est1, loop1, s.k + 1, s.active, s.flags)
+        stepped = jax.tree_util.tree_map(lambda a, b: jnp.where(take, a, b), new, s)
+        flags = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b),
+                                       x.flags._replace(nonfinite=x.flags.nonfinite | ~finite), s.flags)  # fmt: skip
+        return stepped._replace(active=s.active & ~(live & ~finite), flags=flags), None
+
+    def outer(s, xs):
+        block, nav_j, active_j = xs
+        s, _ = jax.lax.scan(inner, s, block)
+        return s, (nav_errors(s.ext_nav, nav_j), s.active & active_j)
+
+    blocks = jax.tree_util.tree_map(lambda a: a.reshape((n_log, decimate) + a.shape[1:]), truth.steps)
+    later = jax.tree_util.tree_map(lambda a: a[1:], truth.nav)
+    final, (err, active) = jax.lax.scan(outer, s0, (blocks, later, truth.log.active[1:]))
+    err0 = nav_errors(ext0, init.nav)
+    cat = lambda a, b: jnp.concatenate([a[None], b], axis=0)  # noqa: E731
+    err = jax.tree_util.tree_map(cat, err0, err)
+    log = truth.log._replace(ins_pos_err_ned_m=err.pos_ned_m, ins_vel_err_ned_mps=err.vel_ned_mps,
+                             ins_psi_rad=err.psi_rad, active=cat(jnp.ones((), bool), active))  # fmt: skip
+    return SensorRun(log, final.flags)
+
+
+fly_truth_jit = jax.jit(fly_truth, static_argnames=("config", "n_log", "decimate"))
+"""``jax.jit`` of :func:`fly_truth`."""
 
 
 def run(setup: SimSetup, *, max_time_s: float, decimate: int = 1, key=None, draw_index=0) -> RunResult:

@@ -13,16 +13,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxnav import sim
 from jaxnav.studies.setup import closed_loop_setup
 from jaxnav.estimation.ins_gps import FilterNoise, FusionSpec, true_noise
-from jaxnav.math import rotations
 from jaxnav.nav import gps
-from jaxnav.nav.strapdown import NavState
 from jaxnav.nav.trajectory import Trajectory
 from jaxnav._config import f64 as _f64
 
@@ -79,12 +76,12 @@ def gps_epochs(scenario) -> int:
 def setup_from_scenario(scenario, *, max_time_s: float | None = None) -> FusionSetup:
     """The INS/DGPS fusion study of a scenario (thesis App. B §6.4, Example_4).
 
-    The scenario's aircraft is flown once in closed loop (:func:`jaxnav.sim.run`,
-    every major step logged): sensor errors do not act on the true INS that
-    the autopilot flies on, so the truth is the same for every draw. Its
-    true navigation states (position, NED velocity, C_bl of the logged
-    Euler angles) give the error-free held IMU samples that reproduce them
-    (:func:`jaxnav.sim.ideal_held_sample`), and the draws of
+    The scenario's truth is flown once in closed loop
+    (:func:`jaxnav.sim.fly_truth`, every major step kept): sensor errors do
+    not act on the true INS that the autopilot flies on, so the truth is the
+    same for every draw. Its true navigation states and the error-free held
+    IMU samples that reproduce them (:func:`jaxnav.sim.ideal_held_sample`,
+    recorded by the flight itself) form the trajectory, and the draws of
     :func:`simulate_fusion_draws` run the external INS with the scenario's
     IMU errors (:meth:`jaxnav.scenario.Scenario.imu_spec`), initial INS
     errors, barometer and DGPS along it. DGPS σ: :data:`jaxnav.nav.gps.DGPS_SIGMA_NED_M`.
@@ -109,21 +106,16 @@ def setup_from_scenario(scenario, *, max_time_s: float | None = None) -> FusionS
     n_epochs = int(math.floor(t_end / (m * T) + 1e-9))
     if n_epochs < 2:
         raise ValueError(f"setup_from_scenario: max_time_s = {t_end} s gives fewer than 2 GPS epochs")
-    res = sim.run(setup, max_time_s=n_epochs * m * T, decimate=1)
-    h = res.health
-    if bool(h.crashed) or not bool(np.all(np.asarray(res.log.active))):
+    truth = sim.fly_truth_jit(setup.config, setup.params, setup.init, n_log=n_epochs * m, decimate=1)
+    h = truth.health
+    if bool(h.crashed) or not bool(np.all(np.asarray(truth.log.active))):
         raise ValueError(
             f"setup_from_scenario: the truth flight of '{scenario.name}' stopped before {n_epochs * m * T:g} s "
             f"(crashed={bool(h.crashed)}, route finished={bool(h.finished)}, non-finite={bool(h.nonfinite)}); "
             f"shorten max_time_s or lengthen the route"
         )
-    log = res.log  # row 0: the initial state at t = 0
-    C = jax.vmap(lambda e: rotations.euler_to_dcm(e[0], e[1], e[2]))(log.euler_rad[1:])
-    nav0 = setup.init.nav
-    navs = NavState(log.lat_rad, log.lon_rad, log.alt_m, log.vel_ned_mps, jnp.concatenate([nav0.C_bl[None], C]))
-    first = jax.tree_util.tree_map(lambda a: a[:-1], navs)
-    second = jax.tree_util.tree_map(lambda a: a[1:], navs)
-    f_b, w_ib = jax.jit(jax.vmap(sim.ideal_held_sample, in_axes=(0, 0, None)))(first, second, T)
+    # the true navigation state at every major step (row 0: t = 0) and the held ideal IMU samples between them
+    navs, f_b, w_ib = truth.nav, truth.steps.f_b_mps2, truth.steps.w_ib_radps
     t = jnp.arange(navs.alt_m.shape[0], dtype=_F) * T
     traj = Trajectory(t, navs, None, None, None, None, None, f_b, w_ib, None, None)
     spec = FusionSpec(scenario.ins_draw_spec(), scenario.baro_spec(), _f64(gps.DGPS_SIGMA_NED_M))

@@ -80,6 +80,8 @@ __all__ = [
     "default_chunk_size",
     "flight_time_s",
     "identical_draws_reason",
+    "per_draw_truth_reason",
+    "TRUTH_MODES",
     "StudyResult",
     "enable_compilation_cache",
     "StudyPlan",
@@ -141,6 +143,7 @@ class StudyResult:
         identical_reason: why every draw flies with the same errors (the study
             was forced, see :func:`identical_draws_reason`), or None.
         time_note: how the flight time was chosen (:func:`flight_time_s`), or "".
+        truth_note: how the truth was flown (:attr:`StudyPlan.truth_note`: shared or per draw, and why), or "".
     """
 
     time_s: np.ndarray
@@ -161,6 +164,7 @@ class StudyResult:
     scenario: str
     identical_reason: str | None = None
     time_note: str = ""
+    truth_note: str = ""
 
     def summary(self) -> str:
         """A few lines of text: counts, failures, the flight time's origin and the final RMS errors."""
@@ -168,6 +172,8 @@ class StudyResult:
                  f"{self.n_used} in the statistics, {self.n_draws - self.n_used} failed"]
         if self.time_note:
             lines.append(f"  flight time {self.time_note}")
+        if self.truth_note:
+            lines.append(f"  truth {self.truth_note}")
         if self.identical_reason:
             lines.append(f"  all draws are identical because {self.identical_reason}: the spread (std) is 0 "
                          "and the RMS is one flight's error")
@@ -355,6 +361,45 @@ def identical_draws_reason(scenario) -> str | None:
     return None
 
 
+#: How a study flies the truth: chosen from the scenario, or forced (:func:`study_plan`'s ``truth``).
+TRUTH_MODES = ("auto", "shared", "per_draw")
+
+
+def per_draw_truth_reason(scenario) -> str | None:
+    """Why each draw of a study of ``scenario`` must fly its own truth, or None when one truth serves all.
+
+    A draw's randomness (:func:`jaxnav.sim.draw_inputs`) enters through the
+    external INS only; the truth (aircraft, guidance, autopilot, true INS,
+    supervisor) reads none of it unless the guidance and autopilot fly on the
+    external INS (``simulation.subsystems.fly_on_estimated_nav``). Without
+    the external INS there is no sensor chain to draw.
+
+    Returns:
+        a sentence fragment, or None.
+    """
+    sub = scenario.simulation.subsystems
+    if not sub.external_ins:
+        return "the external INS is off (simulation.subsystems.external_ins = false): there is no sensor chain"
+    if sub.fly_on_estimated_nav:
+        return ("the aircraft flies on the external INS (simulation.subsystems.fly_on_estimated_nav = true), "
+                "so each draw's errors steer its own flight")  # fmt: skip
+    return None
+
+
+def _resolve_truth(scenario, truth) -> tuple[str, str]:
+    """("shared" | "per_draw", note) for the ``truth`` argument of :func:`study_plan`."""
+    if truth not in TRUTH_MODES:
+        raise ValueError(f"run_study: truth must be one of {', '.join(TRUTH_MODES)}; got {truth!r}")
+    reason = per_draw_truth_reason(scenario)
+    if truth == "shared" and reason is not None:
+        raise ValueError(f"run_study: truth = 'shared' is not possible because {reason}; allowed: 'auto' or 'per_draw'")
+    if truth == "per_draw":
+        return "per_draw", "per draw: asked for (truth = 'per_draw')"
+    if reason is not None:
+        return "per_draw", f"per draw: {reason}"
+    return "shared", "shared: flown once, the draws differ only in their sensor errors"
+
+
 def default_chunk_size(n_draws: int, n_steps: int, quantum: int, memory_bytes: float = 1.0e9, n_devices: int = 1,
                        steps_per_s: float = ASSUMED_STEPS_PER_S, checkpoint_s: float = CHECKPOINT_S) -> int:
     """The default chunk size: a checkpoint about every ``checkpoint_s``, several chunks, within memory.
@@ -514,26 +559,32 @@ def _release(path: str) -> None:
 # ---------------------------------------------------------------------------
 
 
-_PROGRAMS: dict = {}  # (config, n_log, decimate, variables, lanes, argument signature, device) → compiled program
+_PROGRAMS: dict = {}  # (truth, config, n_log, decimate, variables, lanes, argument signature, device) → compiled program
 
 
 def _compiled_program(key, device, args):
-    """The compiled ``lanes``-draw program for one device (cached in the process: a repeated study reuses it)."""
+    """The compiled ``lanes``-draw program for one device (cached in the process: a repeated study reuses it).
+
+    ``truth`` (the key's first entry) is ``"per_draw"``: every draw flies the
+    whole closed loop (:func:`jaxnav.sim.simulate`); or ``"shared"``: the
+    draws run their sensor chains along one truth passed in ``args``
+    (:func:`jaxnav.sim.simulate_sensors`).
+    """
     full = key + (device,)
     if full not in _PROGRAMS:
         from jaxnav import sim
 
-        config, n_log, decimate, variables, lanes, _ = key
+        truth, config, n_log, decimate, variables, lanes, _ = key
 
-        def one(params, init, rng, i):
-            res = sim.simulate(config, params, init, rng, i, n_log=n_log, decimate=decimate)
-            out = {name: getattr(res.log, name) for name in variables}
-            h = res.health
-            flags = dict(crashed=h.crashed, nonfinite=h.nonfinite, supervisor_warning=h.supervisor.warning,
-                         envelope_exit=h.envelope_exit, circling=h.circling, finished=h.finished)  # fmt: skip
-            return out, flags, res.log.time_s
+        def one(params, init, flown, rng, i):
+            if truth == "shared":
+                log, flags = sim.simulate_sensors(config, params, init, flown, rng, i, n_log=n_log, decimate=decimate)
+            else:
+                res = sim.simulate(config, params, init, rng, i, n_log=n_log, decimate=decimate)
+                log, flags = res.log, sim.health_flags(res.health)
+            return {name: getattr(log, name) for name in variables}, flags._asdict(), log.time_s
 
-        fn = jax.jit(jax.vmap(one, in_axes=(None, None, None, 0)))
+        fn = jax.jit(jax.vmap(one, in_axes=(None, None, None, None, 0)))
         idx = jax.device_put(np.zeros(lanes, np.int32), device)
         _PROGRAMS[full] = fn.lower(*args, idx).compile()
     return _PROGRAMS[full]
@@ -550,17 +601,29 @@ class _ChunkRunner:
     ``shard_map``, ``pmap``) differs from the single-device one. Batches are
     dispatched asynchronously, batch b to device b mod D, so all devices
     work at once. The per-device programs are compiled in parallel threads.
+
+    With ``truth = "shared"`` the truth is flown once here
+    (:func:`jaxnav.sim.fly_truth`, on the first device) and every batch runs
+    only the draws' sensor chains along it (:func:`jaxnav.sim.simulate_sensors`).
     """
 
-    def __init__(self, setup, n_log, decimate, variables, devices, lanes, seed):
+    def __init__(self, setup, n_log, decimate, variables, devices, lanes, seed, truth="per_draw"):
         from concurrent.futures import ThreadPoolExecutor
+
+        from jaxnav import sim
 
         self.devices = devices
         self.lanes = lanes
-        self.args = [jax.device_put((setup.params, setup.init, jax.random.key(seed)), d) for d in devices]
+        flown = None
+        if truth == "shared":
+            flown = jax.device_put(
+                sim.fly_truth_jit(setup.config, setup.params, setup.init, n_log=n_log, decimate=decimate), devices[0]
+            )
+        self.truth = flown
+        self.args = [jax.device_put((setup.params, setup.init, flown, jax.random.key(seed)), d) for d in devices]
         leaves = jax.tree_util.tree_leaves(self.args[0])
         signature = (jax.tree_util.tree_structure(self.args[0]), tuple((x.shape, str(x.dtype)) for x in leaves))
-        key = (setup.config, n_log, decimate, tuple(variables), lanes, signature)
+        key = (truth, setup.config, n_log, decimate, tuple(variables), lanes, signature)
 
         def compile_for(j):
             return _compiled_program(key, devices[j], self.args[j])
@@ -583,7 +646,7 @@ class _ChunkRunner:
         return out, flags, np.asarray(host[0][2][0])
 
 
-def _manifest(scenario, n_draws, chunk_size, n_log, decimate, variables, seed, lanes) -> dict:
+def _manifest(scenario, n_draws, chunk_size, n_log, decimate, variables, seed, lanes, truth) -> dict:
     from jaxnav import scenario as scenario_mod
 
     text = scenario_mod.dumps_toml(scenario_mod.scenario_to_dict(scenario))
@@ -598,6 +661,7 @@ def _manifest(scenario, n_draws, chunk_size, n_log, decimate, variables, seed, l
         decimate=decimate,
         variables=list(variables),
         seed=seed,
+        truth=truth,
     )
 
 
@@ -618,6 +682,10 @@ class StudyPlan(NamedTuple):
             :func:`default_chunk_size`.
         lanes: draws per compiled call.
         major_step_s: the scenario's major step T [s].
+        truth: ``"shared"`` (the truth flown once, :func:`jaxnav.sim.fly_truth`, and only
+            the draws' sensor chains per draw) or ``"per_draw"`` (every draw flies the
+            whole loop).
+        truth_note: why (:func:`per_draw_truth_reason`, or the argument).
     """
 
     n_draws: int
@@ -631,12 +699,14 @@ class StudyPlan(NamedTuple):
     chunk_size: int
     lanes: int
     major_step_s: float
+    truth: str = "per_draw"
+    truth_note: str = ""
 
 
 def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None = None, decimate: int = 100,
                chunk_size: int | None = None, lanes: int = DEFAULT_LANES, n_devices: int = 1, seed: int | None = None,
                stat_decimation: int | None = None, memory_bytes: float = 1.0e9,
-               previous_chunk_size: int | None = None) -> StudyPlan:
+               previous_chunk_size: int | None = None, truth: str = "auto") -> StudyPlan:
     """Resolve a study's settings from the scenario's ``[montecarlo]`` and ``[simulation]`` sections and the arguments.
 
     The one place where ``montecarlo.draws``, ``seed``, ``chunk_size``,
@@ -650,6 +720,8 @@ def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None
         n_devices: devices the draws are sharded over (the default chunk is a
             multiple of ``lanes · n_devices``).
         previous_chunk_size: the chunk size of a study folder being resumed.
+        truth: ``"auto"`` (shared when :func:`per_draw_truth_reason` gives none),
+            ``"shared"`` or ``"per_draw"``.
 
     Returns:
         :class:`StudyPlan`.
@@ -689,8 +761,9 @@ def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None
                              f"lanes = {lanes}; allowed: multiples of {lanes}, or leave it out for the automatic size")  # fmt: skip
     if chunk_size is None:
         chunk_size = default_chunk_size(n_draws, n_log * log_every, lanes * n_devices, memory_bytes, n_devices)
+    truth, truth_note = _resolve_truth(scenario, truth)
     return StudyPlan(n_draws, seed, float(max_time_s), time_note, decimate, stat_dec, log_every, n_log, chunk_size,
-                     lanes, T)  # fmt: skip
+                     lanes, T, truth, truth_note)  # fmt: skip
 
 
 def run_study(
@@ -714,6 +787,7 @@ def run_study(
     stat_decimation: int | None = None,
     force: bool = False,
     claim_timeout_s: float = CLAIM_TIMEOUT_S,
+    truth: str = "auto",
 ) -> StudyResult | None:
     """Fly ``n_draws`` randomised draws of a scenario and collect the error statistics (thesis App. B §4.2).
 
@@ -755,6 +829,13 @@ def run_study(
         force: run a study whose draws are all identical
             (:func:`identical_draws_reason`); its summary says so.
         claim_timeout_s: a chunk claim older than this [s] is stale and taken over.
+        truth: ``"auto"`` (default): when nothing of a draw feeds the truth
+            (:func:`per_draw_truth_reason` is None) the truth is flown once
+            (:func:`jaxnav.sim.fly_truth`) and each draw runs only its sensor
+            chain along it (:func:`jaxnav.sim.simulate_sensors`: the same
+            numbers as the full loop, to rounding), else every draw flies the
+            whole loop; ``"shared"`` or ``"per_draw"`` force one (``"shared"``
+            where it is not possible is an error). Recorded in the manifest.
 
     Returns:
         :class:`StudyResult` once every chunk is done, else None (other
@@ -791,7 +872,8 @@ def run_study(
     n_dev = len(devices)
     # the arguments' own ranges first (before the folder is looked at)
     study_plan(scenario, n_draws, max_time_s=max_time_s, decimate=decimate, chunk_size=chunk_size, lanes=lanes,
-               n_devices=n_dev, seed=seed, stat_decimation=stat_decimation, memory_bytes=memory_bytes)  # fmt: skip
+               n_devices=n_dev, seed=seed, stat_decimation=stat_decimation, memory_bytes=memory_bytes,
+               truth=truth)  # fmt: skip
     n_draws = int(scenario.montecarlo.draws) if n_draws is None else n_draws
     identical = identical_draws_reason(scenario) if n_draws > 1 else None
     if identical and not force:
@@ -810,13 +892,13 @@ def run_study(
         raise ValueError(f"run_study: {man_path!r} is not a readable study manifest ({exc}); use a new folder") from None
     plan = study_plan(scenario, n_draws, max_time_s=max_time_s, decimate=decimate, chunk_size=chunk_size, lanes=lanes,
                       n_devices=n_dev, seed=seed, stat_decimation=stat_decimation, memory_bytes=memory_bytes,
-                      previous_chunk_size=None if old is None else old.get("chunk_size"))  # fmt: skip
+                      previous_chunk_size=None if old is None else old.get("chunk_size"), truth=truth)  # fmt: skip
     seed, max_time_s, time_note = plan.seed, plan.max_time_s, plan.time_note
     log_every, n_log, chunk_size = plan.log_every, plan.n_log, plan.chunk_size
     setup = closed_loop_setup(scenario)
     for sub in ("", "chunks", "claims"):
         check_writable_folder(os.path.join(out_dir, sub), "run_study: study folder")
-    manifest = _manifest(scenario, n_draws, chunk_size, n_log, log_every, variables, seed, lanes)
+    manifest = _manifest(scenario, n_draws, chunk_size, n_log, log_every, variables, seed, lanes, plan.truth)
     if old is None and not _create_text_exclusive(man_path, json.dumps(manifest, indent=1)):
         old = _read_manifest(man_path)  # another process sharing the folder wrote it first
     if old is not None:
@@ -869,7 +951,7 @@ def run_study(
                 if chunk_ok(c, warn=False):  # finished by another process between the scan and the claim
                     continue
                 if run_chunk is None:
-                    run_chunk = _ChunkRunner(setup, n_log, log_every, variables, devices, lanes, seed)
+                    run_chunk = _ChunkRunner(setup, n_log, log_every, variables, devices, lanes, seed, plan.truth)
                 lo, hi = bounds(c)
                 # the last chunk is padded with its last index (results dropped): one compiled shape
                 idx = np.minimum(np.arange(lo, lo + chunk_size), hi - 1).astype(np.int32)
@@ -889,7 +971,7 @@ def run_study(
     if not all(chunk_ok(c, warn=False) for c in range(n_chunks)):
         return None
     result = _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, scenario.name, n_draws)
-    result = dataclasses.replace(result, identical_reason=identical, time_note=time_note)
+    result = dataclasses.replace(result, identical_reason=identical, time_note=time_note, truth_note=plan.truth_note)
     _save_result(out_dir, result)
     return result
 
@@ -975,6 +1057,7 @@ def result_arrays(r: StudyResult, extra_meta: dict | None = None) -> dict[str, n
         arrays[f"flag__{k}"] = np.asarray(v)
     meta = dict(variables=list(r.variables), failed=r.failed, n_draws=int(r.n_draws), n_used=int(r.n_used),
                 seed=int(r.seed), scenario=r.scenario, identical_reason=r.identical_reason, time_note=r.time_note,
+                truth_note=r.truth_note,
                 **(extra_meta or {}))  # fmt: skip
     arrays["meta_json"] = np.asarray(json.dumps(meta))
     return arrays
@@ -1000,7 +1083,7 @@ def load_result(out_dir: str) -> StudyResult:
             time_s=z["time_s"], variables=names, percentiles=tuple(float(p) for p in z["percentiles"]),
             used=z["used"], flags=flags, failed=meta["failed"], n_draws=meta["n_draws"], n_used=meta["n_used"],
             seed=meta["seed"], scenario=meta["scenario"], identical_reason=meta.get("identical_reason"),
-            time_note=meta.get("time_note", ""), **stats,
+            time_note=meta.get("time_note", ""), truth_note=meta.get("truth_note", ""), **stats,
         )  # fmt: skip
 
 
@@ -1043,12 +1126,10 @@ def plot_rms(result: StudyResult, path: str | None = None):
 def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, stride: int = 10):
     """The external INS' error statistics predicted by the linear error model along the flown truth.
 
-    The scenario's aircraft is flown once (draw 0; the truth does not depend
-    on the sensor errors when the loop flies on the true navigation states)
-    and logged at every major step; the held ideal IMU samples the external
-    INS receives are rebuilt from consecutive true states
-    (:func:`jaxnav.sim.ideal_held_sample`, the same function the loop uses);
-    then :func:`jaxnav.studies.ins_draws.linear_error_statistics` propagates
+    The scenario's truth is flown once (:func:`jaxnav.sim.fly_truth`: it does
+    not depend on the sensor errors when the loop flies on the true
+    navigation states), giving the true navigation state at every major step
+    and the held ideal IMU samples the external INS receives; then :func:`jaxnav.studies.ins_draws.linear_error_statistics` propagates
     the mean and covariance of the augmented 33-state error model (thesis
     §3.5 sensor errors, :mod:`jaxnav.nav.error_model`) with the scenario's
     :meth:`jaxnav.scenario.Scenario.ins_draw_spec`. ``rms`` of the result is
@@ -1065,10 +1146,8 @@ def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, strid
     Returns:
         :class:`jaxnav.studies.ins_draws.LinearErrorStatistics` at t = j · decimate · T.
     """
-    from jaxnav.math import rotations
     from jaxnav import sim
     from jaxnav.studies import ins_draws
-    from jaxnav.nav.strapdown import NavState
     from jaxnav.nav.trajectory import Trajectory
 
     setup = closed_loop_setup(scenario)
@@ -1084,16 +1163,8 @@ def linear_prediction(scenario, *, max_time_s: float, decimate: int = 100, strid
     n = int(round(max_time_s / T))
     if n < 1 or _check_positive_int("decimate", decimate) > n or n % decimate:
         raise ValueError(f"linear_prediction: decimate = {decimate} must divide the {n} major steps of {max_time_s} s")
-    log = sim.run(setup, max_time_s=n * T, decimate=1).log  # n + 1 rows, row 0 at t = 0
-    first = setup.init.nav
-
-    e = log.euler_rad[1:]
-    C = jax.vmap(rotations.euler_to_dcm)(e[:, 0], e[:, 1], e[:, 2])
-    navs = NavState(log.lat_rad, log.lon_rad, log.alt_m, log.vel_ned_mps,
-                    jnp.concatenate([first.C_bl[None], C], axis=0))  # fmt: skip
-    nav0 = jax.tree_util.tree_map(lambda a: a[:-1], navs)
-    nav1 = jax.tree_util.tree_map(lambda a: a[1:], navs)
-    f_b, w_ib = jax.jit(jax.vmap(lambda a, b: sim.ideal_held_sample(a, b, T)))(nav0, nav1)
+    truth = sim.fly_truth_jit(cfg, setup.params, setup.init, n_log=n, decimate=1)  # n + 1 navigation states
+    navs, f_b, w_ib = truth.nav, truth.steps.f_b_mps2, truth.steps.w_ib_radps
     t_s = jnp.arange(n + 1, dtype=jnp.float64) * T
     z = jnp.zeros((n + 1, 3))
     traj = Trajectory(t_s, navs, None, z, z, z, z, f_b, w_ib, z[:-1], z[:-1])

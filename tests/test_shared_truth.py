@@ -1,0 +1,138 @@
+"""The truth flown once (jaxnav.sim.fly_truth + simulate_sensors) against every draw flying the whole loop.
+
+In a sensor-error study flying on the true navigation states no draw can
+change the truth, so a study flies it once and runs only the draws' sensor
+chains along it. The reference is the full per-draw closed loop
+(jaxnav.sim.simulate): the same operations in another compiled program, so
+the two agree to rounding — checked over a 600 s flight — and give the
+same failed-draw report.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxnav import scenario as S
+from jaxnav import sim
+from jaxnav.studies import montecarlo as mc
+from jaxnav.studies.setup import closed_loop_setup
+
+
+def _scenario(**subsystems):
+    d = S.scenario_to_dict(S.load_example("simple_ins"))
+    d["name"] = "shared_truth"
+    d["sensors"]["imu"] = {"preset": "tactical"}
+    d["initial_ins_errors"] = {
+        "position_m": {"mean": [0.0, 0.0, 0.0], "std": [5.0, 5.0, 2.0]},
+        "velocity_mps": {"mean": [0.0, 0.0, 0.0], "std": [0.1, 0.1, 0.05]},
+        "attitude_deg": {"mean": [0.0, 0.0, 0.0], "std": [0.01, 0.01, 0.05]},
+    }
+    d["montecarlo"]["seed"] = 5
+    d["simulation"]["subsystems"].update(subsystems)
+    return S.scenario_from_dict(d)
+
+
+SCENARIO = _scenario()
+
+
+@pytest.mark.slow
+def test_a_600_s_study_with_the_truth_shared_equals_every_draw_flying_it(tmp_path):
+    """RMS, mean, std, finals and flags of a 600 s study: shared truth vs per-draw loop to rounding.
+
+    The two truths are the same steps compiled in two programs (one
+    trajectory, and a batch of draws), which round differently in the last
+    bits; the INS errors (≈ 1.5 km after 600 s with this tactical IMU) then
+    differ by ≈ 1e-12 of their size (measured 1.7e-9 m at 1537 m); the bound is
+    3e-12 of each variable's largest RMS.
+    """
+    kw = dict(max_time_s=600.0, decimate=100, lanes=4, progress=False)
+    shared = mc.run_study(SCENARIO, 4, str(tmp_path / "shared"), truth="shared", **kw)
+    full = mc.run_study(SCENARIO, 4, str(tmp_path / "full"), truth="per_draw", **kw)
+    assert shared.truth_note.startswith("shared") and full.truth_note.startswith("per draw")
+    np.testing.assert_array_equal(shared.time_s, full.time_s)
+    assert shared.time_s[-1] == 600.0 and shared.n_used == full.n_used == 4
+    for flag in mc.FAILURE_FLAGS + mc.NOTED_FLAGS:
+        np.testing.assert_array_equal(shared.flags[flag], full.flags[flag])
+    # the errors grow to tens of metres: the agreement is not that of two zeros
+    assert float(np.max(shared.rms["ins_pos_err_ned_m"][-1])) > 10.0
+    for name in shared.variables:
+        scale = float(np.max(full.rms[name]))  # the variable's size over the flight
+        for stat in ("rms", "mean", "std", "max_abs", "final"):
+            a, b = getattr(shared, stat)[name], getattr(full, stat)[name]
+            assert np.max(np.abs(a - b)) <= 3e-12 * scale, (stat, name, np.max(np.abs(a - b)), scale)
+
+
+SETUP = closed_loop_setup(SCENARIO)
+N_LOG, DECIMATE, N_DRAWS = 4, 50, 16  # one shape for the programs below (compiled once, reused with other numbers)
+
+
+def _both(init, key):
+    """(full loop of draws 0 … N−1, the truth flown once, the sensor chains along it) for ``init``."""
+    cfg, params, idx = SETUP.config, SETUP.params, jnp.arange(N_DRAWS, dtype=jnp.int32)
+    full = _FULL(params, init, key, idx)
+    truth = sim.fly_truth_jit(cfg, params, init, n_log=N_LOG, decimate=DECIMATE)
+    return full, truth, _CHAIN(params, init, truth, key, idx)
+
+
+_FULL = jax.jit(jax.vmap(lambda p, i0, key, i: sim.simulate(SETUP.config, p, i0, key, i, n_log=N_LOG, decimate=DECIMATE),
+                         in_axes=(None, None, None, 0)))  # fmt: skip
+_CHAIN = jax.jit(jax.vmap(lambda p, i0, tr, key, i: sim.simulate_sensors(SETUP.config, p, i0, tr, key, i, n_log=N_LOG,
+                                                                          decimate=DECIMATE),
+                          in_axes=(None, None, None, None, 0)))  # fmt: skip
+
+
+def test_every_logged_variable_of_a_draw_equals_the_full_loops():
+    """Truth fields broadcast from the one flight, error fields per draw: each equals simulate's draw."""
+    full, truth, run = _both(SETUP.init, jax.random.key(3))
+    for name in sim.SimLog._fields:
+        a = np.asarray(getattr(full.log, name), np.float64)
+        b = np.broadcast_to(np.asarray(getattr(run.log, name), np.float64), a.shape)
+        scale = max(1.0, float(np.max(np.abs(a))))
+        assert np.max(np.abs(a - b)) <= 1e-12 * scale, (name, np.max(np.abs(a - b)))
+    # the draws differ from each other (their own errors)
+    assert np.all(np.ptp(np.asarray(run.log.ins_pos_err_ned_m[:, -1]), axis=0) > 0.0)
+    assert truth.steps.f_b_mps2.shape == (N_LOG * DECIMATE, 3) and bool(np.all(truth.steps.active))
+    flags = sim.health_flags(full.health)
+    for f in sim.HealthFlags._fields:
+        np.testing.assert_array_equal(getattr(run.flags, f), getattr(flags, f))
+
+
+def test_draws_whose_external_ins_fails_are_flagged_as_in_the_full_loop():
+    """An absurd accelerometer bias (σ = 1e8 m/s²) makes some draws' external INS go non-finite, not all."""
+    sp = SETUP.init.imu_spec
+    bias = sp.accel_bias_mps2._replace(std=jnp.array([1.0e8, 0.0, 0.0]))
+    init = SETUP.init._replace(imu_spec=sp._replace(accel_bias_mps2=bias))
+    full, _, run = _both(init, jax.random.key(1))
+    bad = np.asarray(full.health.nonfinite)
+    assert 0 < bad.sum() < N_DRAWS, bad
+    for f in sim.HealthFlags._fields:
+        np.testing.assert_array_equal(getattr(run.flags, f), getattr(sim.health_flags(full.health), f))
+    np.testing.assert_array_equal(np.asarray(run.log.active), np.asarray(full.log.active))
+    # the draws that stayed finite agree with the full loop
+    good = ~bad
+    np.testing.assert_allclose(np.asarray(run.log.ins_pos_err_ned_m)[good], np.asarray(full.log.ins_pos_err_ned_m)[good],
+                               rtol=1e-12, atol=1e-12)  # fmt: skip
+
+
+def test_auto_flies_the_truth_per_draw_when_a_draw_can_steer_it():
+    plan = mc.study_plan(SCENARIO, 8, max_time_s=2.0)
+    assert plan.truth == "shared"
+    on_estimate = _scenario(fly_on_estimated_nav=True)
+    plan = mc.study_plan(on_estimate, 8, max_time_s=2.0)
+    assert plan.truth == "per_draw" and "fly_on_estimated_nav" in plan.truth_note
+    assert mc.study_plan(SCENARIO, 8, max_time_s=2.0, truth="per_draw").truth == "per_draw"
+    with pytest.raises(ValueError, match="truth = 'shared' is not possible because .*fly_on_estimated_nav"):
+        mc.study_plan(on_estimate, 8, max_time_s=2.0, truth="shared")
+    with pytest.raises(ValueError, match="truth must be one of auto, shared, per_draw; got 'once'"):
+        mc.study_plan(SCENARIO, 8, max_time_s=2.0, truth="once")
+    with pytest.raises(ValueError, match="fly_on_estimated_nav"):
+        sim.truth_config(closed_loop_setup(on_estimate).config)
+
+
+def test_a_folder_made_with_the_other_truth_is_refused(tmp_path):
+    """The manifest records how the truth was flown: a resume with the other mode is an error, not a mix."""
+    kw = dict(max_time_s=0.5, decimate=10, lanes=4, progress=False)
+    mc.run_study(SCENARIO, 4, str(tmp_path / "s"), truth="shared", **kw)
+    with pytest.raises(ValueError, match="truth: 'shared' there, 'per_draw' now"):
+        mc.run_study(SCENARIO, 4, str(tmp_path / "s"), truth="per_draw", **kw)
