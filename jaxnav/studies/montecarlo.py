@@ -46,9 +46,14 @@ holds, against time: the RMS √(Σ x² / n), the mean, the sample standard
 deviation, the largest |x|, chosen percentiles; and every draw's final value.
 
 Memory: a chunk needs the vmapped closed-loop state of ``chunk_size`` draws
-and their logs; the host keeps the per-draw histories of the variables
-(N × n_log × 10 float64 — 480 MB for 10 000 draws of 600 logged times) to
-compute the percentiles, and the running statistics.
+and their logs. Collecting the statistics never holds all draws' histories:
+the Welford pass holds one chunk's values (``chunk_size`` × n_log × 10 float64
+— 200 MB for 4096 draws of 601 logged times) and the running statistics; the
+exact percentiles come from a second pass over the chunk files (memory-mapped:
+``np.savez`` stores them uncompressed), one block of columns (logged times ×
+components of one variable) of the used draws at a time, at most 256 MiB; every
+draw's final value (N × 10 float64) is kept. 100 000 draws × 601 times: 0.7 GiB
+peak for the whole process (``benchmarks/study_memory.py``).
 """
 
 from __future__ import annotations
@@ -894,52 +899,151 @@ def run_study(
     return result
 
 
-def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, n_draws) -> StudyResult:
-    """Statistics over the chunk files in global draw order (Welford, one draw at a time)."""
+#: Host memory for one block of the percentile pass of :func:`_collect` [bytes]: the used draws' values of as
+#: many columns (logged times × components of one variable) as fit, gathered from every chunk file.
+_PERCENTILE_BLOCK_BYTES = 256 * 2**20
+
+
+def _read_chunk_members(path: str, keys) -> dict:
+    """The named (small) members of a chunk file, each read alone (``NpzFile`` reads lazily); one error if damaged."""
+    try:
+        with np.load(path) as z:
+            return {k: z[k] for k in keys}
+    except Exception as exc:  # noqa: BLE001 — damaged after the check: name it, the rerun recomputes it
+        raise ValueError(f"run_study: chunk file {path!r} cannot be read ({type(exc).__name__}: {exc}); "
+                         "run the study again to compute it again") from None
+
+
+def _chunk_member(path: str, key: str) -> np.ndarray:
+    """Member ``key`` of a chunk file: a read-only memory map of its bytes when stored uncompressed (``np.savez``).
+
+    Only the parts used are then read (a block of columns of a variable's member), without a fresh
+    copy of the whole member per read. A compressed member is read whole. A damaged file is one error.
+    """
+    import struct
+    import zipfile
+
+    fmt = np.lib.format
+    try:
+        with open(path, "rb") as fh, zipfile.ZipFile(fh) as zf:
+            info = zf.getinfo(f"{key}.npy")
+            if info.compress_type == zipfile.ZIP_STORED:
+                fh.seek(info.header_offset)  # the member's local file header (PKZIP APPNOTE §4.3.7), then its .npy
+                local = fh.read(30)
+                if local[:4] == b"PK\x03\x04":
+                    name_len, extra_len = struct.unpack("<HH", local[26:30])
+                    fh.seek(info.header_offset + 30 + name_len + extra_len)
+                    version = fmt.read_magic(fh)
+                    if version in ((1, 0), (2, 0)):
+                        read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+                        shape, fortran, dtype = read(fh)
+                        if not fortran and not dtype.hasobject and math.prod(shape) > 0:
+                            return np.asarray(np.memmap(path, dtype=dtype, mode="r", offset=fh.tell(), shape=shape))
+            with zf.open(f"{key}.npy") as member:
+                return fmt.read_array(member)
+    except Exception as exc:  # noqa: BLE001 — damaged after the check: name it, the rerun recomputes it
+        raise ValueError(f"run_study: chunk file {path!r} cannot be read ({type(exc).__name__}: {exc}); "
+                         "run the study again to compute it again") from None
+
+
+def _chunk_values(path: str, names, n_rows: int):
+    """Yield (name, (n_rows, n_log + 1, *components) values) of a chunk file's variables in ``names``.
+
+    One member at a time (:func:`_chunk_member`); ``ins_horiz_err_m`` = hypot(δN, δE) of the
+    position member (in its stored dtype), right after it.
+    """
+    sources = [k for k in names if k != HORIZONTAL]
+    if HORIZONTAL in names and "ins_pos_err_ned_m" not in sources:
+        sources.append("ins_pos_err_ned_m")
+    for k in sources:
+        v = _chunk_member(path, f"var__{k}")
+        if v.shape[0] != n_rows:
+            raise ValueError(f"run_study: chunk file {path!r} changed while the statistics were read (var__{k} has "
+                             f"{v.shape[0]} rows, expected {n_rows}); run the study again")  # fmt: skip
+        h = np.hypot(v[..., 0], v[..., 1]) if k == "ins_pos_err_ned_m" and HORIZONTAL in names else None
+        if k in names:
+            yield k, v
+        del v  # before the next member is read
+        if h is not None:
+            yield HORIZONTAL, h
+            del h
+
+
+def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, n_draws, *,
+             block_bytes: int = _PERCENTILE_BLOCK_BYTES) -> StudyResult:  # fmt: skip
+    """Statistics over the chunk files in global draw order, without holding every draw's history.
+
+    Pass 1, Welford (one draw at a time, in global index order): for each used draw's values x
+    (all variables flattened side by side into one vector; n = used draws so far)
+    d = x − mean, mean ← mean + d / n, M2 ← M2 + d · (x − mean), max ← max(max, |x|);
+    std = √(M2 / (n − 1)), RMS = √(mean² + M2 / n) (Welford 1962; Knuth TAOCP vol. 2 §4.2.2).
+    Elementwise IEEE operations in the same order as one variable at a time, so the same bits.
+    Holds one chunk's values (chunk_size × n_log × components) and every draw's final value.
+
+    Pass 2, exact percentiles: per variable, blocks of columns (logged times × components)
+    whose used-draw values fit in ``block_bytes``; each block is gathered from every chunk
+    file (only those columns of that variable's member, :func:`_chunk_member`) in draw
+    order and given to ``np.percentile`` (linear method), which works column by column:
+    the numbers of ``np.percentile`` over every used draw's history at once.
+    """
     names = tuple(variables) + ((HORIZONTAL,) if "ins_pos_err_ned_m" in variables else ())
-    hist = {}
     flags = {k: np.zeros(n_draws, bool) for k in FAILURE_FLAGS + NOTED_FLAGS}
     time_s = None
     count = 0
-    mean = m2 = mx = None
+    shapes: dict = {}  # name → a draw's shape (n_log + 1, *components)
+    span: dict = {}  # name → its (first, end) columns in the flattened vector of a draw
+    final: dict = {}
+    chunk_draws = []
+    stack = None
     for c in range(n_chunks):
-        try:
-            with np.load(chunk_path(c)) as z:
-                draws = z["draw"]
-                if time_s is None:
-                    time_s = z["time_s"]
-                vals = {k: z[f"var__{k}"] for k in variables}
-                for k in flags:
-                    flags[k][draws] = z[f"flag__{k}"]
-        except Exception as exc:  # noqa: BLE001 — damaged after the check: name it, the rerun recomputes it
-            raise ValueError(f"run_study: chunk file {chunk_path(c)!r} cannot be read ({type(exc).__name__}: {exc}); "
-                             "run the study again to compute it again") from None
-        if HORIZONTAL in names:
-            p = vals["ins_pos_err_ned_m"]
-            vals[HORIZONTAL] = np.hypot(p[..., 0], p[..., 1])
-        for k in names:
-            if k not in hist:
-                hist[k] = np.empty((n_draws,) + vals[k].shape[1:], np.float64)
-                mean = mean or {}
-                m2 = m2 or {}
-                mx = mx or {}
-                mean[k] = np.zeros(vals[k].shape[1:])
-                m2[k] = np.zeros(vals[k].shape[1:])
-                mx[k] = np.zeros(vals[k].shape[1:])
-            hist[k][draws] = vals[k]
-        failed_here = np.zeros(draws.size, bool)
+        path = chunk_path(c)
+        head = _read_chunk_members(path, ("draw", "time_s") + tuple(f"flag__{k}" for k in flags))
+        draws = head["draw"]
+        n = draws.size
+        chunk_draws.append(draws)
+        if time_s is None:
+            time_s = head["time_s"]
+        for k in flags:
+            flags[k][draws] = head[f"flag__{k}"]
+        if not shapes:  # the layout of the flattened vector, from the first chunk
+            end = 0
+            for k, v in _chunk_values(path, names, n):
+                shapes[k] = v.shape[1:]
+                span[k] = (end, end + math.prod(shapes[k]))
+                end = span[k][1]
+                final[k] = np.empty((n_draws,) + shapes[k][1:], np.float64)
+                del v
+            mean, m2, mx, d, t = (np.zeros(end) for _ in range(5))
+        if stack is None or stack.shape[0] < n:
+            stack = np.empty((n, mean.size), np.float64)
+        xs = stack[:n]
+        for k, v in _chunk_values(path, names, n):
+            if v.shape[1:] != shapes[k]:
+                raise ValueError(f"run_study: chunk file {path!r} holds {k} of shape {v.shape[1:]} per draw, the "
+                                 f"first chunk {shapes[k]}; run the study again in a new folder")  # fmt: skip
+            xs[:, span[k][0]: span[k][1]] = v.reshape(n, -1)
+            final[k][draws] = v[:, -1]
+            del v
+        failed_here = np.zeros(n, bool)
         for f in FAILURE_FLAGS:
             failed_here |= flags[f][draws]
-        for j in range(draws.size):
-            if failed_here[j]:
-                continue
+        ok = np.flatnonzero(~failed_here)
+        for j in ok:
             count += 1
-            for k in names:
-                x = vals[k][j]
-                d = x - mean[k]
-                mean[k] = mean[k] + d / count
-                m2[k] = m2[k] + d * (x - mean[k])
-                mx[k] = np.maximum(mx[k], np.abs(x))
+            x = xs[j]
+            np.subtract(x, mean, out=d)
+            np.divide(d, count, out=t)
+            np.add(mean, t, out=mean)
+            np.subtract(x, mean, out=t)
+            np.multiply(d, t, out=t)
+            np.add(m2, t, out=m2)
+        if ok.size:  # max is exact in any order: one reduction per chunk (a failed draw's row → 0 ≤ max)
+            np.abs(xs, out=xs)
+            xs[failed_here] = 0.0
+            np.maximum(mx, xs.max(axis=0), out=mx)
+    del stack, xs
+    split = lambda a, k: a[span[k][0]: span[k][1]].reshape(shapes[k]).copy()  # noqa: E731
+    mean, m2, mx = ({k: split(a, k) for k in names} for a in (mean, m2, mx))
     used = ~np.logical_or.reduce([flags[f] for f in FAILURE_FLAGS])
     failed = [dict(draw=int(i), seed=[seed, int(i)], reasons=[f for f in FAILURE_FLAGS if flags[f][i]])
               for i in np.flatnonzero(~used)]  # fmt: skip
@@ -949,9 +1053,27 @@ def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, 
     if count == 0:
         mean = {k: nan(k) for k in names}
         mx = {k: nan(k) for k in names}
-    pct = {k: (np.percentile(hist[k][used], percentiles, axis=0) if count > 0 and percentiles
-               else np.full((len(percentiles),) + mean[k].shape, np.nan)) for k in names}  # fmt: skip
-    final = {k: hist[k][:, -1] for k in names}
+    pct = {k: np.full((len(percentiles),) + shapes[k], np.nan) for k in names}
+    for k in names if count > 0 and percentiles else ():
+        cols = span[k][1] - span[k][0]
+        per_block = int(min(cols, max(1, block_bytes // (8 * count))))
+        buf = np.empty((per_block, count), np.float64)  # a column's values in a row: partitioned in place
+        out = np.empty((len(percentiles), cols), np.float64)
+        for a in range(0, cols, per_block):
+            b = min(cols, a + per_block)
+            filled = 0
+            for c, draws in enumerate(chunk_draws):
+                rows = used[draws]
+                m = int(rows.sum())
+                if m:
+                    _, v = next(_chunk_values(chunk_path(c), (k,), draws.size))
+                    block = v.reshape(draws.size, -1)[:, a:b]
+                    buf[: b - a, filled: filled + m] = (block if m == draws.size else block[rows]).T
+                    filled += m
+                    del v, block
+            out[:, a:b] = np.percentile(buf[: b - a], percentiles, axis=1, overwrite_input=True)
+        del buf
+        pct[k] = out.reshape((len(percentiles),) + shapes[k])
     return StudyResult(
         time_s=np.asarray(time_s), variables=names, rms=rms, mean=mean, std=std, max_abs=mx,
         percentiles=tuple(percentiles), pct=pct, final=final, used=used, flags=flags, failed=failed,
