@@ -309,7 +309,7 @@ def _demo_study(out_dir: str, n_draws: int, max_time_s: float, mc_imu: str) -> N
     study_dir = os.path.join(out_dir, "simple_ins_mc")
     devices = jax.local_devices()
     n_dev = max(1, min(len(devices), n_draws // 8))  # a device compiles its own program: worth it from 8 draws
-    lanes = min(montecarlo.DEFAULT_LANES, -(-n_draws // n_dev))
+    lanes = min(montecarlo.study_plan(sc, n_draws, max_time_s=max_time_s).lanes, -(-n_draws // n_dev))
     t0 = time.perf_counter()
     try:
         res = montecarlo.run_study(sc, n_draws, study_dir, max_time_s=max_time_s, decimate=100, lanes=lanes,
@@ -548,13 +548,13 @@ def _montecarlo(args) -> int:
         args.n = int(sc.montecarlo.draws)
     out = args.out or os.path.join("jaxnav_out", f"{sc.name}_mc")
     # everything checkable before compiling: the folder, the chunking, identical draws
+    if args.truth == "shared" and montecarlo.per_draw_truth_reason(sc):
+        raise CliError(f"montecarlo: --truth shared is not possible for {sc.name!r} because "
+                       f"{montecarlo.per_draw_truth_reason(sc)}; allowed: --truth auto or per_draw")  # fmt: skip
     if args.chunk is None and sc.montecarlo.chunk_size is not None and sc.montecarlo.chunk_size % args.lanes:
         raise CliError(f"montecarlo: the scenario's montecarlo.chunk_size = {sc.montecarlo.chunk_size} is not a "
                        f"multiple of --lanes {args.lanes}; allowed: give --chunk (a multiple of --lanes) or change "
                        "the scenario")  # fmt: skip
-    if args.truth == "shared" and montecarlo.per_draw_truth_reason(sc):
-        raise CliError(f"montecarlo: --truth shared is not possible for {sc.name!r} because "
-                       f"{montecarlo.per_draw_truth_reason(sc)}; allowed: --truth auto or per_draw")  # fmt: skip
     reason = montecarlo.identical_draws_reason(sc) if args.n > 1 else None
     if reason and not args.force:
         raise CliError(f"montecarlo: all {args.n} draws of {sc.name!r} would be identical because {reason}, so the "
@@ -695,8 +695,9 @@ def _main(argv: list[str]) -> int:
     p_mc.add_argument("--chunk", type=int, default=None,
                       help="draws per chunk file, a multiple of --lanes (default: the scenario's montecarlo.chunk_size, "
                            "else a checkpoint about every minute: jaxnav.studies.montecarlo.default_chunk_size)")  # fmt: skip
-    p_mc.add_argument("--lanes", type=int, default=64, help="draws per compiled call (default 64); results are "
-                      "bit-identical for the same value")
+    # the default is jaxnav.studies.montecarlo.DEFAULT_LANES (not imported here: no JAX before the device count)
+    p_mc.add_argument("--lanes", type=int, default=256, help="draws per compiled call (default 256); results are "
+                      "bit-identical for the same value")  # fmt: skip
     p_mc.add_argument("--devices", type=int, default=0, help="CPU devices to shard over (default: one per core)")
     p_mc.add_argument("--seed", type=int, default=None, help="master seed (default: the scenario's)")
     p_mc.add_argument("--process-index", type=int, default=0, help="this process' index (several processes)")

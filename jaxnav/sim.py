@@ -314,10 +314,11 @@ class StepInputs(NamedTuple):
 
     Attributes:
         imu_errors: :class:`jaxnav.nav.imu.ImuErrors` drawn for this trajectory.
-        noise_key: the trajectory's IMU noise key (sample k at major step k).
+        noise_key: the trajectory's IMU noise key (sample k at major step k), as
+            :class:`jaxnav.streams.NoiseKeys`.
         baro_errors: :class:`jaxnav.nav.baro.BaroErrors` drawn for this
             trajectory (None without a ``SimInit.baro_spec``).
-        baro_key: the trajectory's barometer noise key.
+        baro_key: the trajectory's barometer noise key (:class:`jaxnav.streams.NoiseKeys`).
     """
 
     imu_errors: imu.ImuErrors
@@ -576,9 +577,12 @@ def draw_inputs(init: SimInit, key, draw_index=0) -> tuple[StepInputs, NavState]
     The draw's keys are :func:`jaxnav.streams.fan_out` (``docs/architecture.md``, "Random streams"):
 
         keys = fan_out(key, i)        (keys.f = fold_in(fold_in(key, i), streams.DRAW_F))
-        errors = draw_imu_errors(keys.imu_errors, spec),  noise_key = keys.imu_noise
+        errors = draw_imu_errors(keys.imu_errors, spec),  noise_key = noise_keys(keys.imu_noise)
         baro errors = draw_baro_errors(keys.baro_errors, baro_spec),
-        baro_key = keys.baro_noise    (when ``init.baro_spec`` is given)
+        baro_key = noise_keys(keys.baro_noise)    (when ``init.baro_spec`` is given)
+
+    (:func:`jaxnav.streams.noise_keys`: the stream sub-keys folded once per
+    draw, the same numbers as the raw keys.)
         δx0 = mean + std ⊙ z,  z ~ N(0, I₉) from keys.initial_nav
         ext_nav0 = orth(perturb_nav(nav0, δx0))   (:func:`jaxnav.nav.error_model.perturb_nav`)
 
@@ -599,8 +603,9 @@ def draw_inputs(init: SimInit, key, draw_index=0) -> tuple[StepInputs, NavState]
         baro_errors, baro_key = None, None
     else:
         baro_errors = baro.draw_baro_errors(keys.baro_errors, init.baro_spec)
-        baro_key = keys.baro_noise
-    return StepInputs(errors, keys.imu_noise, baro_errors, baro_key), ext0
+        baro_key = streams.noise_keys(keys.baro_noise, "BARO_NOISE")
+    noise_key = streams.noise_keys(keys.imu_noise, "IMU_NOISE")
+    return StepInputs(errors, noise_key, baro_errors, baro_key), ext0
 
 
 def _init_sensors(inputs: StepInputs, ext_nav0: NavState, params: SimParams, config: SimConfig):

@@ -78,6 +78,8 @@ __all__ = [
     "BARO_NOISE_WHITE",
     "LEVELS",
     "DrawKeys",
+    "NoiseKeys",
+    "noise_keys",
     "draw_key",
     "fan_out",
     "constant_normal",
@@ -239,6 +241,28 @@ def constant_normal(key, stream: int, shape=(3,)) -> jax.Array:
     return jax.random.normal(jax.random.fold_in(key, stream), shape, dtype=jnp.float64)
 
 
+class NoiseKeys(NamedTuple):
+    """A sensor's noise sub-keys fold_in(key, s) for s = 0 … n − 1, folded once per run (:func:`noise_keys`).
+
+    :func:`counter_normal` accepts it in place of the noise key and gives
+    the same numbers, without folding the stream id in again at every
+    sample (a per-step saving in a scanned loop: XLA does not hoist it).
+
+    Attributes:
+        keys: (n,) PRNG key array, entry s = fold_in(key, s).
+    """
+
+    keys: jax.Array
+
+
+def noise_keys(key, level: str) -> NoiseKeys:
+    """The sub-keys of every noise stream of a level (``"IMU_NOISE"``, ``"BARO_NOISE"``) of ``key`` (:class:`NoiseKeys`)."""
+    if level not in ("IMU_NOISE", "BARO_NOISE"):
+        raise ValueError(f"noise_keys: level must be 'IMU_NOISE' or 'BARO_NOISE', got {level!r}")
+    n_streams = 1 + max(LEVELS[level].values())
+    return NoiseKeys(jnp.stack([jax.random.fold_in(key, s) for s in range(n_streams)]))
+
+
 def counter_normal(key, stream: int, k, shape=(3,)) -> jax.Array:
     """Standard normal sample k of noise stream ``stream``: normal(fold_in(fold_in(key, stream), k)).
 
@@ -246,7 +270,8 @@ def counter_normal(key, stream: int, k, shape=(3,)) -> jax.Array:
     many other samples were drawn before or beside it.
 
     Args:
-        key: the sensor's noise key (e.g. :attr:`DrawKeys.imu_noise`).
+        key: the sensor's noise key (e.g. :attr:`DrawKeys.imu_noise`), or its
+            :class:`NoiseKeys` (the same numbers, the stream sub-key folded once).
         stream: its named id (e.g. :data:`IMU_NOISE_ACCEL_WHITE`).
         k: sample counter (int, may be traced).
         shape: static shape of the sample.
@@ -254,5 +279,5 @@ def counter_normal(key, stream: int, k, shape=(3,)) -> jax.Array:
     Returns:
         float64 array of ``shape``, N(0, 1) entries.
     """
-    sub = jax.random.fold_in(jax.random.fold_in(key, stream), k)
-    return jax.random.normal(sub, shape, dtype=jnp.float64)
+    stream_key = key.keys[stream] if isinstance(key, NoiseKeys) else jax.random.fold_in(key, stream)
+    return jax.random.normal(jax.random.fold_in(stream_key, k), shape, dtype=jnp.float64)

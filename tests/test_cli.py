@@ -364,3 +364,23 @@ def test_console_script_is_declared_and_points_at_the_cli_main():
     target = pyproject["project"]["scripts"]["jaxnav"]
     module, func = target.split(":")
     assert getattr(importlib.import_module(module), func) is main
+
+
+def test_montecarlo_truth_option_and_default_lanes_reach_the_study(tmp_path, capsys, monkeypatch):
+    """--truth and --lanes reach run_study (which acts on them: tests/test_shared_truth.py); a bad --truth is one line."""
+    from jaxnav.studies import montecarlo
+
+    seen = []
+    monkeypatch.setattr(montecarlo, "run_study", lambda *a, **k: seen.append((k["truth"], k["lanes"])))  # not flown
+    sc = _scenario_file(tmp_path, "rand.toml", lambda d: d["sensors"].update(imu={"preset": "tactical"}))
+    for extra in (["--truth", "per_draw", "--lanes", "4"], ["--truth", "shared"], []):
+        assert main(["montecarlo", sc, "-n", "4", "--out", str(tmp_path / "mc"), "--quiet", "--no-cache", *extra]) == 0
+    assert seen == [("per_draw", 4), ("shared", montecarlo.DEFAULT_LANES), ("auto", montecarlo.DEFAULT_LANES)]
+    on_estimate = _scenario_file(tmp_path, "est.toml", lambda d: (
+        d["sensors"].update(imu={"preset": "tactical"}),
+        d["simulation"]["subsystems"].update(fly_on_estimated_nav=True)))  # fmt: skip
+    capsys.readouterr()
+    assert main(["montecarlo", on_estimate, "-n", "4", "--truth", "shared", "--out", str(tmp_path / "x")]) == 1
+    err = capsys.readouterr().err
+    assert "--truth shared is not possible" in err and "fly_on_estimated_nav" in err and "Traceback" not in err
+    assert len(seen) == 3

@@ -142,8 +142,15 @@ def test_sim_draw_inputs_equal_raw_fold_in_with_old_ids():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     for a, b in zip(jax.tree.leaves(inputs.baro_errors), jax.tree.leaves(ref_baro)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    np.testing.assert_array_equal(_kd(inputs.noise_key), _kd(fold(k_i, 1)))
-    np.testing.assert_array_equal(_kd(inputs.baro_key), _kd(fold(k_i, 4)))
+    # the noise keys come with their stream sub-keys folded once: entry s = fold_in(fold_in(k_i, 1), s)
+    assert inputs.noise_key.keys.shape == (7,) and inputs.baro_key.keys.shape == (1,)
+    for s in range(7):
+        np.testing.assert_array_equal(_kd(inputs.noise_key.keys[s]), _kd(fold(fold(k_i, 1), s)))
+    np.testing.assert_array_equal(_kd(inputs.baro_key.keys[0]), _kd(fold(fold(k_i, 4), 0)))
+    # and give the numbers of the raw keys
+    for s in range(7):
+        np.testing.assert_array_equal(streams.counter_normal(inputs.noise_key, s, 123),
+                                      streams.counter_normal(fold(k_i, 1), s, 123))
     for a, b in zip(jax.tree.leaves(ext0), jax.tree.leaves(ref_ext0)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 

@@ -583,7 +583,7 @@ def simulate_fusion_draw(draw_index, master_key, trajectory: Trajectory, spec: F
     n_epochs = _check_epoch("simulate_fusion_draw", trajectory, m)
     keys = streams.fan_out(master_key, draw_index)
     errors = imu.draw_imu_errors(keys.imu_errors, spec.ins.imu)
-    noise_key = keys.imu_noise
+    noise_key = streams.noise_keys(keys.imu_noise, "IMU_NOISE")  # folded once
     gm0 = imu.init_imu_noise_state(errors, noise_key)
     truth0 = jax.tree_util.tree_map(lambda a: a[0], trajectory.nav)
     nav0 = draw_initial_nav(truth0, spec.ins, keys.initial_nav)

@@ -170,7 +170,7 @@ def _one_draw(draw_index, master_key, trajectory: Trajectory, spec: InsDrawSpec,
     """Logged NavErrors (n_log, 3) of draw ``draw_index``."""
     keys = streams.fan_out(master_key, draw_index)
     errors = imu.draw_imu_errors(keys.imu_errors, spec.imu)
-    noise_key = keys.imu_noise
+    noise_key = streams.noise_keys(keys.imu_noise, "IMU_NOISE")  # folded once
     gm0 = imu.init_imu_noise_state(errors, noise_key)
     nav0 = draw_initial_nav(_truth_at(trajectory, 0), spec, keys.initial_nav)
     dt = _sample_dt(trajectory)

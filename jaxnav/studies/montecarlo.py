@@ -86,7 +86,9 @@ __all__ = [
     "flight_time_s",
     "identical_draws_reason",
     "per_draw_truth_reason",
+    "truth_mode",
     "TRUTH_MODES",
+    "DEFAULT_LANES",
     "StudyResult",
     "enable_compilation_cache",
     "StudyPlan",
@@ -107,14 +109,15 @@ FAILURE_FLAGS = ("crashed", "nonfinite", "supervisor_warning")
 #: Health flags that are counted and reported but do not exclude a draw.
 NOTED_FLAGS = ("envelope_exit", "circling", "finished")
 _FORMAT_VERSION = 1
-#: Draws per compiled vmapped call (see :func:`run_study`'s ``lanes``).
-DEFAULT_LANES = 64
+#: Draws per compiled vmapped call (:func:`run_study`'s ``lanes``): the start of the flat part of the
+#: batch curves on a CPU core, for the whole loop per draw and for the shared truth (benchmarks/RESULTS.md).
+DEFAULT_LANES = 256
 #: Flight time [s] of a scenario whose ``simulation.max_time_s`` is −1 ("until the end of the
 #: route") when no time is given (:func:`flight_time_s`).
 ROUTE_END_TIME_S = 600.0
-#: Assumed closed-loop throughput per device [trajectory-steps/s] for the default chunk size:
-#: 64 lanes on one CPU core measured 0.11 M (benchmarks/RESULTS.md); faster devices just checkpoint more often.
-ASSUMED_STEPS_PER_S = 1.0e5
+#: Assumed throughput per device [draw-steps/s] for the default chunk size, by how the truth is flown:
+#: measured on one CPU core (benchmarks/RESULTS.md); faster devices just checkpoint more often.
+ASSUMED_STEPS_PER_S = {"per_draw": 1.0e5, "shared": 3.0e5}
 #: Wanted time between checkpoints (chunk files) of the default chunk size [s].
 CHECKPOINT_S = 60.0
 #: A claim older than this is stale whoever holds it [s] (:func:`run_study`'s ``claim_timeout_s``).
@@ -391,8 +394,12 @@ def per_draw_truth_reason(scenario) -> str | None:
     return None
 
 
-def _resolve_truth(scenario, truth) -> tuple[str, str]:
-    """("shared" | "per_draw", note) for the ``truth`` argument of :func:`study_plan`."""
+def truth_mode(scenario, truth: str = "auto") -> tuple[str, str]:
+    """How a study of ``scenario`` flies its truth: ("shared" | "per_draw", why) for :func:`study_plan`'s ``truth``.
+
+    Raises:
+        ValueError: for a ``truth`` not in :data:`TRUTH_MODES`, or ``"shared"`` where a draw can steer the truth.
+    """
     if truth not in TRUTH_MODES:
         raise ValueError(f"run_study: truth must be one of {', '.join(TRUTH_MODES)}; got {truth!r}")
     reason = per_draw_truth_reason(scenario)
@@ -406,13 +413,13 @@ def _resolve_truth(scenario, truth) -> tuple[str, str]:
 
 
 def default_chunk_size(n_draws: int, n_steps: int, quantum: int, memory_bytes: float = 1.0e9, n_devices: int = 1,
-                       steps_per_s: float = ASSUMED_STEPS_PER_S, checkpoint_s: float = CHECKPOINT_S) -> int:
+                       steps_per_s: float = ASSUMED_STEPS_PER_S["per_draw"], checkpoint_s: float = CHECKPOINT_S) -> int:
     """The default chunk size: a checkpoint about every ``checkpoint_s``, several chunks, within memory.
 
     Rule (each step rounded to a multiple of ``quantum`` = lanes × devices, at least one quantum):
 
     1. time: c₁ = ⌊checkpoint_s · steps_per_s · n_devices / n_steps⌋ draws, what the devices fly in
-       ``checkpoint_s`` at the assumed throughput :data:`ASSUMED_STEPS_PER_S` per device
+       ``checkpoint_s`` at the assumed throughput per device (``steps_per_s``, :data:`ASSUMED_STEPS_PER_S`)
        (``n_steps`` major steps per draw);
     2. several chunks: c₂ = ⌈n_draws / 4⌉, so a study has about four or more chunks (progress and
        resume in steps), when n_draws allows;
@@ -709,7 +716,7 @@ class StudyPlan(NamedTuple):
 
 
 def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None = None, decimate: int = 100,
-               chunk_size: int | None = None, lanes: int = DEFAULT_LANES, n_devices: int = 1, seed: int | None = None,
+               chunk_size: int | None = None, lanes: int | None = None, n_devices: int = 1, seed: int | None = None,
                stat_decimation: int | None = None, memory_bytes: float = 1.0e9,
                previous_chunk_size: int | None = None, truth: str = "auto") -> StudyPlan:
     """Resolve a study's settings from the scenario's ``[montecarlo]`` and ``[simulation]`` sections and the arguments.
@@ -739,7 +746,8 @@ def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None
     mc = scenario.montecarlo
     n_draws = _check_positive_int("n_draws", int(mc.draws) if n_draws is None else n_draws)
     decimate = _check_positive_int("decimate", decimate)
-    lanes = _check_positive_int("lanes", lanes)
+    truth, truth_note = truth_mode(scenario, truth)
+    lanes = _check_positive_int("lanes", DEFAULT_LANES if lanes is None else lanes)
     n_devices = _check_positive_int("n_devices", n_devices)
     stat_dec = _check_positive_int("stat_decimation", int(mc.decimation) if stat_decimation is None else stat_decimation)
     seed = int(mc.seed) if seed is None else _check_positive_int("seed", seed, 0)
@@ -765,8 +773,8 @@ def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None
             raise ValueError(f"run_study: the scenario's montecarlo.chunk_size = {chunk_size} must be a multiple of "
                              f"lanes = {lanes}; allowed: multiples of {lanes}, or leave it out for the automatic size")  # fmt: skip
     if chunk_size is None:
-        chunk_size = default_chunk_size(n_draws, n_log * log_every, lanes * n_devices, memory_bytes, n_devices)
-    truth, truth_note = _resolve_truth(scenario, truth)
+        chunk_size = default_chunk_size(n_draws, n_log * log_every, lanes * n_devices, memory_bytes, n_devices,
+                                        steps_per_s=ASSUMED_STEPS_PER_S[truth])  # fmt: skip
     return StudyPlan(n_draws, seed, float(max_time_s), time_note, decimate, stat_dec, log_every, n_log, chunk_size,
                      lanes, T, truth, truth_note)  # fmt: skip
 
@@ -779,7 +787,7 @@ def run_study(
     max_time_s: float | None = None,
     decimate: int = 100,
     chunk_size: int | None = None,
-    lanes: int = DEFAULT_LANES,
+    lanes: int | None = None,
     devices: Sequence | None = None,
     seed: int | None = None,
     variables: Sequence[str] = DEFAULT_VARIABLES,
@@ -857,7 +865,8 @@ def run_study(
 
     if not hasattr(scenario, "initial_state_si"):
         raise ValueError(f"run_study: scenario must be a jaxnav.scenario.Scenario, got {type(scenario).__name__}")
-    lanes = _check_positive_int("lanes", lanes)
+    if lanes is not None:
+        lanes = _check_positive_int("lanes", lanes)
     process_count = _check_positive_int("process_count", jax.process_count() if process_count is None else process_count)
     process_index = _check_positive_int("process_index", jax.process_index() if process_index is None else process_index, 0)
     if process_index >= process_count:
@@ -898,7 +907,7 @@ def run_study(
     plan = study_plan(scenario, n_draws, max_time_s=max_time_s, decimate=decimate, chunk_size=chunk_size, lanes=lanes,
                       n_devices=n_dev, seed=seed, stat_decimation=stat_decimation, memory_bytes=memory_bytes,
                       previous_chunk_size=None if old is None else old.get("chunk_size"), truth=truth)  # fmt: skip
-    seed, max_time_s, time_note = plan.seed, plan.max_time_s, plan.time_note
+    seed, max_time_s, time_note, lanes = plan.seed, plan.max_time_s, plan.time_note, plan.lanes
     log_every, n_log, chunk_size = plan.log_every, plan.n_log, plan.chunk_size
     setup = closed_loop_setup(scenario)
     for sub in ("", "chunks", "claims"):
