@@ -132,7 +132,47 @@ def test_auto_flies_the_truth_per_draw_when_a_draw_can_steer_it():
 
 def test_a_folder_made_with_the_other_truth_is_refused(tmp_path):
     """The manifest records how the truth was flown: a resume with the other mode is an error, not a mix."""
-    kw = dict(max_time_s=0.5, decimate=10, lanes=4, progress=False)
+    kw = dict(max_time_s=0.5, decimate=10, lanes=4, progress=False, devices=jax.devices()[:1])
     mc.run_study(SCENARIO, 4, str(tmp_path / "s"), truth="shared", **kw)
     with pytest.raises(ValueError, match="truth: 'shared' there, 'per_draw' now"):
         mc.run_study(SCENARIO, 4, str(tmp_path / "s"), truth="per_draw", **kw)
+
+
+_COMPILES: list = []
+_COUNTING = [False]
+
+
+def _count_compiles(name, secs, **kwargs):
+    if _COUNTING[0] and name == "/jax/core/compile/backend_compile_duration":
+        _COMPILES.append(secs)
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_compiles)
+
+
+def test_a_study_with_other_numbers_reuses_the_compiled_programs(tmp_path):
+    """Seed, σ's, a waypoint, the initial state and the initial INS errors are arguments: no new compilation."""
+    kw = dict(max_time_s=0.5, decimate=10, lanes=4, progress=False, devices=jax.devices()[:1])
+    first = mc.run_study(SCENARIO, 4, str(tmp_path / "a"), **kw)
+    d = S.scenario_to_dict(SCENARIO)
+    d["montecarlo"]["seed"] = 99
+    d["sensors"]["imu"] = {"preset": "navigation"}
+    d["route"][0]["lat_deg"] += 0.01
+    d["initial"]["alt_m"] += 100.0
+    d["initial_ins_errors"]["position_m"]["std"] = [1.0, 2.0, 3.0]
+    other = S.scenario_from_dict(d)
+    _COUNTING[0] = True
+    try:
+        second = mc.run_study(other, 4, str(tmp_path / "b"), **kw)
+    finally:
+        _COUNTING[0] = False
+    assert _COMPILES == [], f"{len(_COMPILES)} programs compiled again for new numbers"
+    # and the numbers did act
+    assert not np.array_equal(first.final["ins_pos_err_ned_m"], second.final["ins_pos_err_ned_m"])
+    # the count sees a compilation when there is one
+    _COUNTING[0] = True
+    try:
+        jax.jit(lambda x: x * 1.2345 + 0.5)(jnp.ones(3))
+    finally:
+        _COUNTING[0] = False
+    assert len(_COMPILES) >= 1
