@@ -9,9 +9,15 @@ error estimates. :func:`run_study` does the same for a
   barometer errors and initial external-INS error of ``fold_in(key(seed), i)``
   (:func:`jaxnav.sim.draw_inputs`) — a draw's result depends on (seed, i)
   only;
+* when nothing of a draw can change the flight (:func:`per_draw_truth_reason`:
+  the aircraft flies on the true navigation states) the **truth is flown
+  once** (:func:`jaxnav.sim.fly_truth`) and each draw runs only its sensor
+  chain along it (:func:`jaxnav.sim.simulate_sensors`: the same numbers as
+  the whole loop, to rounding); otherwise, or with ``truth="per_draw"``,
+  every draw flies the whole loop (:func:`jaxnav.sim.simulate`);
 * draws run in **chunks** of ``chunk_size``, each split evenly over the
   local devices, every device running the same compiled single-device
-  program (a jitted, vmapped :func:`jaxnav.sim.simulate`) on its share at
+  program (the jitted, vmapped per-draw function) on its share at
   the same time (asynchronous dispatch); a chunk's
   per-draw error histories come back to the host and are written to the
   study folder atomically (``os.replace``), so an interrupted study
