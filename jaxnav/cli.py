@@ -551,6 +551,12 @@ def _montecarlo(args) -> int:
     if args.truth == "shared" and montecarlo.per_draw_truth_reason(sc):
         raise CliError(f"montecarlo: --truth shared is not possible for {sc.name!r} because "
                        f"{montecarlo.per_draw_truth_reason(sc)}; allowed: --truth auto or per_draw")  # fmt: skip
+    if args.lanes is None:  # the study's own default (jaxnav.studies.montecarlo.study_plan), for the checks below
+        n_dev_study = len(jax.local_devices()[: args.devices] if args.devices else jax.local_devices())
+        args.lanes = min(montecarlo.DEFAULT_LANES, -(-args.n // n_dev_study))
+    if args.chunk is not None and args.chunk % args.lanes:
+        raise CliError(f"montecarlo: --chunk {args.chunk} must be a multiple of the lanes ({args.lanes}); allowed: "
+                       "give --lanes too, or leave --chunk out")  # fmt: skip
     if args.chunk is None and sc.montecarlo.chunk_size is not None and sc.montecarlo.chunk_size % args.lanes:
         raise CliError(f"montecarlo: the scenario's montecarlo.chunk_size = {sc.montecarlo.chunk_size} is not a "
                        f"multiple of --lanes {args.lanes}; allowed: give --chunk (a multiple of --lanes) or change "
@@ -695,8 +701,8 @@ def _main(argv: list[str]) -> int:
     p_mc.add_argument("--chunk", type=int, default=None,
                       help="draws per chunk file, a multiple of --lanes (default: the scenario's montecarlo.chunk_size, "
                            "else a checkpoint about every minute: jaxnav.studies.montecarlo.default_chunk_size)")  # fmt: skip
-    # the default is jaxnav.studies.montecarlo.DEFAULT_LANES (not imported here: no JAX before the device count)
-    p_mc.add_argument("--lanes", type=int, default=256, help="draws per compiled call (default 256); results are "
+    p_mc.add_argument("--lanes", type=int, default=None, help="draws per compiled call (default 256, or fewer for a "
+                      "study of fewer draws per device: jaxnav.studies.montecarlo.study_plan); results are "
                       "bit-identical for the same value")  # fmt: skip
     p_mc.add_argument("--devices", type=int, default=0, help="CPU devices to shard over (default: one per core)")
     p_mc.add_argument("--seed", type=int, default=None, help="master seed (default: the scenario's)")
@@ -718,13 +724,13 @@ def _main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.command == "montecarlo":
         for name in ("decimate", "process_count", "lanes"):
-            if getattr(args, name) < 1:
+            if getattr(args, name) is not None and getattr(args, name) < 1:
                 parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
         if args.n is not None and args.n < 1:
             parser.error(f"-n must be >= 1, got {args.n}")
         if args.chunk is not None and args.chunk < 1:
             parser.error(f"--chunk must be >= 1, got {args.chunk}")
-        if args.chunk is not None and args.chunk % args.lanes:
+        if args.chunk is not None and args.lanes is not None and args.chunk % args.lanes:
             parser.error(f"--chunk must be a multiple of --lanes {args.lanes}, got {args.chunk}")
         if args.seed is not None and args.seed < 0:
             parser.error(f"--seed must be >= 0, got {args.seed}")

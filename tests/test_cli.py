@@ -306,7 +306,10 @@ def _bad_inputs(tmp_path):
         (["run", "simple_ins", "--decimate", "0"], "--decimate", 2),
         (["montecarlo", "simple_ins", "--max-time", "-5"], "--max-time", 2),
         (["montecarlo", "simple_ins", "--max-time", "inf"], "--max-time", 2),
-        (["montecarlo", "simple_ins", "--chunk", "10", "--out", str(tmp_path / "mc_chunk")], "multiple of --lanes", 2),
+        (["montecarlo", "simple_ins", "--lanes", "4", "--chunk", "10", "--out", str(tmp_path / "mc_chunk")],
+         "multiple of --lanes", 2),
+        (["montecarlo", "simple_ins", "-n", "300", "--chunk", "10", "--out", str(tmp_path / "mc_chunk2")],
+         "must be a multiple of the lanes", 1),
         (["montecarlo", "simple_ins", "-n", "4", "--out", str(tmp_path / "mc_same")], "identical because", 1),
         (["montecarlo", str(tmp_path / "foo.toml")], "no such file", 1),
     ]
@@ -368,14 +371,22 @@ def test_console_script_is_declared_and_points_at_the_cli_main():
 
 def test_montecarlo_truth_option_and_default_lanes_reach_the_study(tmp_path, capsys, monkeypatch):
     """--truth and --lanes reach run_study (which acts on them: tests/test_shared_truth.py); a bad --truth is one line."""
+    import jax
+
+    from jaxnav import scenario as S
     from jaxnav.studies import montecarlo
+    from jaxnav.studies import montecarlo as mc
 
     seen = []
     monkeypatch.setattr(montecarlo, "run_study", lambda *a, **k: seen.append((k["truth"], k["lanes"])))  # not flown
     sc = _scenario_file(tmp_path, "rand.toml", lambda d: d["sensors"].update(imu={"preset": "tactical"}))
     for extra in (["--truth", "per_draw", "--lanes", "4"], ["--truth", "shared"], []):
         assert main(["montecarlo", sc, "-n", "4", "--out", str(tmp_path / "mc"), "--quiet", "--no-cache", *extra]) == 0
-    assert seen == [("per_draw", 4), ("shared", montecarlo.DEFAULT_LANES), ("auto", montecarlo.DEFAULT_LANES)]
+    # without --lanes: the library's default, fewer lanes for a small study (4 draws over the local devices)
+    small = -(-4 // len(jax.local_devices()))
+    assert seen == [("per_draw", 4), ("shared", small), ("auto", small)]
+    assert mc.study_plan(S.load_example("simple_ins"), 4, max_time_s=1.0).lanes == 4
+    assert mc.study_plan(S.load_example("simple_ins"), 10_000, max_time_s=1.0, n_devices=2).lanes == mc.DEFAULT_LANES
     on_estimate = _scenario_file(tmp_path, "est.toml", lambda d: (
         d["sensors"].update(imu={"preset": "tactical"}),
         d["simulation"]["subsystems"].update(fly_on_estimated_nav=True)))  # fmt: skip

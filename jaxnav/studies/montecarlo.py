@@ -753,8 +753,9 @@ def study_plan(scenario, n_draws: int | None = None, *, max_time_s: float | None
     n_draws = _check_positive_int("n_draws", int(mc.draws) if n_draws is None else n_draws)
     decimate = _check_positive_int("decimate", decimate)
     truth, truth_note = truth_mode(scenario, truth)
-    lanes = _check_positive_int("lanes", DEFAULT_LANES if lanes is None else lanes)
     n_devices = _check_positive_int("n_devices", n_devices)
+    # default: DEFAULT_LANES, or fewer when the study has fewer draws per device (no batch of padding)
+    lanes = _check_positive_int("lanes", min(DEFAULT_LANES, -(-n_draws // n_devices)) if lanes is None else lanes)
     stat_dec = _check_positive_int("stat_decimation", int(mc.decimation) if stat_decimation is None else stat_decimation)
     seed = int(mc.seed) if seed is None else _check_positive_int("seed", seed, 0)
     if chunk_size is not None:
@@ -824,7 +825,8 @@ def run_study(
             scenario's ``montecarlo.chunk_size`` when it sets one, else
             :func:`default_chunk_size` (a checkpoint about every minute, about
             four or more chunks, within ``memory_bytes``).
-        lanes: draws per compiled vmapped call (default :data:`DEFAULT_LANES`);
+        lanes: draws per compiled vmapped call (default :data:`DEFAULT_LANES`, or
+            ⌈N / devices⌉ when that is fewer, so a small study computes no padding);
             results are bit-identical across device counts, chunk sizes and
             process counts for the same ``lanes``. On several CPU devices
             256–4096 lanes are faster (``benchmarks/RESULTS.md``).
