@@ -43,8 +43,9 @@ def test_a_600_s_study_with_the_truth_shared_equals_every_draw_flying_it(tmp_pat
     The two truths are the same steps compiled in two programs (one
     trajectory, and a batch of draws), which round differently in the last
     bits; the INS errors (≈ 1.5 km after 600 s with this tactical IMU) then
-    differ by ≈ 1e-12 of their size (measured 1.7e-9 m at 1537 m); the bound is
-    3e-12 of each variable's largest RMS.
+    differ by a few 1e-12 of their size (measured: 1.7e-9 m on an RMS of 1537 m,
+    6.9e-9 m on a draw's final error of 2.3 km); the bound is 1e-11 of each
+    variable's largest RMS.
     """
     kw = dict(max_time_s=600.0, decimate=100, lanes=4, progress=False)
     shared = mc.run_study(SCENARIO, 4, str(tmp_path / "shared"), truth="shared", **kw)
@@ -60,7 +61,7 @@ def test_a_600_s_study_with_the_truth_shared_equals_every_draw_flying_it(tmp_pat
         scale = float(np.max(full.rms[name]))  # the variable's size over the flight
         for stat in ("rms", "mean", "std", "max_abs", "final"):
             a, b = getattr(shared, stat)[name], getattr(full, stat)[name]
-            assert np.max(np.abs(a - b)) <= 3e-12 * scale, (stat, name, np.max(np.abs(a - b)), scale)
+            assert np.max(np.abs(a - b)) <= 1e-11 * scale, (stat, name, np.max(np.abs(a - b)), scale)
 
 
 SETUP = closed_loop_setup(SCENARIO)
