@@ -8,6 +8,10 @@ Commands:
             thesis output variables, :func:`jaxnav.export.output_arrays`);
             ``--plots`` adds the evaluation plots beside it.
     montecarlo  a resumable Monte Carlo study (:func:`jaxnav.studies.montecarlo.run_study`).
+    gcas    a GCAS safety study: the same study, reported as the probability
+            of ground contact with its Wilson interval, the minimum height
+            above the terrain per draw and the GCAS activations
+            (:mod:`jaxnav.studies.gcas`; ``gcas_report.json``, ``gcas_study.png``).
     demo    the end-to-end demonstration, navigation first: a closed-loop
             Monte Carlo study of the shipped scenario ``simple_ins`` over the
             Jacksboro terrain (RMS fan, map, error and altitude plots of its
@@ -525,7 +529,8 @@ def _write_run_plots(sc, log, npz_path: str) -> list[str]:
 
 
 def _montecarlo(args) -> int:
-    """``jaxnav montecarlo``: a Monte Carlo study (thesis App. B §4.2 batchsim) with RMS plots."""
+    """``jaxnav montecarlo``: a Monte Carlo study (thesis App. B §4.2 batchsim) with RMS plots; ``jaxnav gcas``: the
+    same study reported as a GCAS safety study (:mod:`jaxnav.studies.gcas`)."""
     import jax
 
     # as many virtual CPU devices as cores (only possible before JAX starts its backends)
@@ -543,10 +548,10 @@ def _montecarlo(args) -> int:
                                    process_id=args.process_index)  # fmt: skip
     from jaxnav.studies import montecarlo
 
-    sc = _load_scenario_arg("montecarlo", args.scenario)  # after jax.distributed: loading may start JAX
+    sc = _load_scenario_arg(args.command, args.scenario)  # after jax.distributed: loading may start JAX
     if args.n is None:
         args.n = int(sc.montecarlo.draws)
-    out = args.out or os.path.join("jaxnav_out", f"{sc.name}_mc")
+    out = args.out or os.path.join("jaxnav_out", f"{sc.name}_{'gcas' if args.command == 'gcas' else 'mc'}")
     # everything checkable before compiling: the folder, the chunking, identical draws
     if args.truth == "shared" and montecarlo.per_draw_truth_reason(sc):
         raise CliError(f"montecarlo: --truth shared is not possible for {sc.name!r} because "
@@ -587,6 +592,14 @@ def _montecarlo(args) -> int:
         print(f"process {args.process_index} of {args.process_count}: the chunks it could take are done; the others "
               f"are claimed by other processes, and the result is written by the process that completes the last "
               f"chunk ({out})")  # fmt: skip
+        return 0
+    if args.command == "gcas":
+        from jaxnav.studies import gcas
+
+        report = gcas.gcas_report_for(sc, res, args.confidence)
+        json_path, png_path = gcas.write_gcas_report(report, out)
+        print(report.summary())
+        print(f"{res.n_draws} draws in {time.perf_counter() - t0:.1f} s; wrote {json_path} and {png_path}")
         return 0
     print(res.summary())
     fig_path = os.path.join(out, "rms.png")
@@ -691,38 +704,51 @@ def _main(argv: list[str]) -> int:
     p_run.add_argument("--plots", action="store_true",
                        help="also write the evaluation plots beside the .npz: <name>_" + ", <name>_".join(RUN_PLOTS)
                        + " (.png)")  # fmt: skip
+
+    def study_arguments(p, default_out: str) -> None:
+        """The arguments of a study command (montecarlo, gcas)."""
+        p.add_argument("scenario", help="path to a scenario file, or a shipped example (e.g. simple_ins)")
+        p.add_argument("-n", type=int, default=None, help="number of draws (default: the scenario's montecarlo.draws)")
+        p.add_argument("--out", default=None, help=f"study folder (default jaxnav_out/<name>_{default_out}); "
+                       "rerun to resume")
+        p.add_argument("--max-time", type=_seconds, default=None,
+                       help="flight time in s (default: the scenario's, or 600 s when that is -1)")
+        p.add_argument("--decimate", type=int, default=100, help="major steps per logged time (default 100)")
+        p.add_argument("--chunk", type=int, default=None,
+                       help="draws per chunk file, a multiple of --lanes (default: the scenario's montecarlo.chunk_size, "
+                            "else a checkpoint about every minute: jaxnav.studies.montecarlo.default_chunk_size)")  # fmt: skip
+        p.add_argument("--lanes", type=int, default=None, help="draws per compiled call (default 256, or fewer for a "
+                       "study of fewer draws per device: jaxnav.studies.montecarlo.study_plan); results are "
+                       "bit-identical for the same value")  # fmt: skip
+        p.add_argument("--devices", type=int, default=0, help="CPU devices to shard over (default: one per core)")
+        p.add_argument("--seed", type=int, default=None, help="master seed (default: the scenario's)")
+        p.add_argument("--process-index", type=int, default=0, help="this process' index (several processes)")
+        p.add_argument("--process-count", type=int, default=1, help="number of processes sharing the study folder")
+        p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                       help="start jax.distributed with this coordinator (process 0's address), --process-count "
+                            "processes, this one --process-index")  # fmt: skip
+        p.add_argument("--truth", choices=("auto", "shared", "per_draw"), default="auto",
+                       help="auto (default): fly the truth once when no draw can change it and run only the draws' "
+                            "sensor chains along it; shared or per_draw force one (per_draw: every draw flies the "
+                            "whole loop)")  # fmt: skip
+        p.add_argument("--force", action="store_true",
+                       help="run a study even when all its draws are identical (no random sensor errors)")
+        p.add_argument("--progress", action="store_true", help="progress lines even when not on a terminal")
+        p.add_argument("--quiet", action="store_true", help="no progress line")
+        p.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
+        p.add_argument("--cache-dir", default=None, help="compilation cache folder (default ~/.cache/jaxnav/xla)")
+
     p_mc = sub.add_parser("montecarlo", help="Monte Carlo study of a scenario: RMS errors over N sensor-error draws")
-    p_mc.add_argument("scenario", help="path to a scenario file, or a shipped example (e.g. simple_ins)")
-    p_mc.add_argument("-n", type=int, default=None, help="number of draws (default: the scenario's montecarlo.draws)")
-    p_mc.add_argument("--out", default=None, help="study folder (default jaxnav_out/<name>_mc); rerun to resume")
-    p_mc.add_argument("--max-time", type=_seconds, default=None,
-                      help="flight time in s (default: the scenario's, or 600 s when that is -1)")
-    p_mc.add_argument("--decimate", type=int, default=100, help="major steps per logged time (default 100)")
-    p_mc.add_argument("--chunk", type=int, default=None,
-                      help="draws per chunk file, a multiple of --lanes (default: the scenario's montecarlo.chunk_size, "
-                           "else a checkpoint about every minute: jaxnav.studies.montecarlo.default_chunk_size)")  # fmt: skip
-    p_mc.add_argument("--lanes", type=int, default=None, help="draws per compiled call (default 256, or fewer for a "
-                      "study of fewer draws per device: jaxnav.studies.montecarlo.study_plan); results are "
-                      "bit-identical for the same value")  # fmt: skip
-    p_mc.add_argument("--devices", type=int, default=0, help="CPU devices to shard over (default: one per core)")
-    p_mc.add_argument("--seed", type=int, default=None, help="master seed (default: the scenario's)")
-    p_mc.add_argument("--process-index", type=int, default=0, help="this process' index (several processes)")
-    p_mc.add_argument("--process-count", type=int, default=1, help="number of processes sharing the study folder")
-    p_mc.add_argument("--coordinator", default=None, metavar="HOST:PORT",
-                      help="start jax.distributed with this coordinator (process 0's address), --process-count "
-                           "processes, this one --process-index")  # fmt: skip
-    p_mc.add_argument("--truth", choices=("auto", "shared", "per_draw"), default="auto",
-                      help="auto (default): fly the truth once when no draw can change it and run only the draws' "
-                           "sensor chains along it; shared or per_draw force one (per_draw: every draw flies the "
-                           "whole loop)")  # fmt: skip
-    p_mc.add_argument("--force", action="store_true",
-                      help="run a study even when all its draws are identical (no random sensor errors)")
-    p_mc.add_argument("--progress", action="store_true", help="progress lines even when not on a terminal")
-    p_mc.add_argument("--quiet", action="store_true", help="no progress line")
-    p_mc.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
-    p_mc.add_argument("--cache-dir", default=None, help="compilation cache folder (default ~/.cache/jaxnav/xla)")
+    study_arguments(p_mc, "mc")
+    p_gcas = sub.add_parser("gcas", help="GCAS safety study of a scenario: probability of ground contact (Wilson "
+                            "interval), minimum height above the terrain, GCAS activations over N draws")  # fmt: skip
+    study_arguments(p_gcas, "gcas")
+    p_gcas.add_argument("--confidence", type=float, default=0.95,
+                        help="two-sided confidence of the Wilson interval, in (0, 1) (default 0.95)")
     args = parser.parse_args(argv)
-    if args.command == "montecarlo":
+    if args.command in ("montecarlo", "gcas"):
+        if args.command == "gcas" and not 0.0 < args.confidence < 1.0:
+            parser.error(f"--confidence must be in (0, 1), e.g. 0.95, got {args.confidence}")
         for name in ("decimate", "process_count", "lanes"):
             if getattr(args, name) is not None and getattr(args, name) < 1:
                 parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")

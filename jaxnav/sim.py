@@ -160,6 +160,11 @@ class Health(NamedTuple):
         finished: () bool, the last waypoint was reached.
         active: () bool, the trajectory is still being integrated
             (False once crashed, finished or non-finite).
+        min_clearance_m: () the smallest true height above the terrain so far,
+            min over t_0 and every major step's end of h − h_terrain(φ, λ) [m]
+            (negative after ground contact: the depth at the end of the step that hit).
+        gcas_activations: () int32, how many times GCAS took control (rising
+            edges of the guidance' ``gcas_active``).
     """
 
     crashed: jax.Array
@@ -170,6 +175,8 @@ class Health(NamedTuple):
     circling: jax.Array
     finished: jax.Array
     active: jax.Array
+    min_clearance_m: jax.Array = None
+    gcas_activations: jax.Array = None
 
 
 class EnvelopeLimits(NamedTuple):
@@ -652,6 +659,8 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
         circling=jnp.zeros((), bool),
         finished=jnp.zeros((), bool),
         active=jnp.ones((), bool),
+        min_clearance_m=nav0.alt_m - terrain.height_m(params.terrain, nav0.lat_rad, nav0.lon_rad),
+        gcas_activations=jnp.zeros((), jnp.int32),
     )
     return SimState(
         aircraft=init.aircraft,
@@ -770,7 +779,11 @@ class TruthStep(NamedTuple):
 
 
 class HealthFlags(NamedTuple):
-    """The sticky health flags a study reports per draw (:class:`Health` without times and maxima)."""
+    """What a study reports per draw: the sticky health flags and the running summaries of :class:`Health`.
+
+    The six bool flags, then ``min_clearance_m`` (smallest true height above
+    the terrain [m]) and ``gcas_activations`` (int32, GCAS engagements).
+    """
 
     crashed: jax.Array
     nonfinite: jax.Array
@@ -778,11 +791,18 @@ class HealthFlags(NamedTuple):
     envelope_exit: jax.Array
     circling: jax.Array
     finished: jax.Array
+    min_clearance_m: jax.Array
+    gcas_activations: jax.Array
+
+
+#: The :class:`HealthFlags` fields that are per-draw numbers, not flags.
+HEALTH_SUMMARIES = ("min_clearance_m", "gcas_activations")
 
 
 def health_flags(h: Health) -> HealthFlags:
     """The :class:`HealthFlags` of a :class:`Health`."""
-    return HealthFlags(h.crashed, h.nonfinite, h.supervisor.warning, h.envelope_exit, h.circling, h.finished)
+    return HealthFlags(h.crashed, h.nonfinite, h.supervisor.warning, h.envelope_exit, h.circling, h.finished,
+                       h.min_clearance_m, h.gcas_activations)  # fmt: skip
 
 
 def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimConfig, record: bool = False):
@@ -879,6 +899,8 @@ def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimCon
         circling=h.circling | gstate.circling,
         finished=h.finished | gstate.finished,
         active=h.active & finite & ~crashed & ~gstate.finished,
+        min_clearance_m=jnp.where(finite_truth, jnp.minimum(h.min_clearance_m, clear1), h.min_clearance_m),
+        gcas_activations=h.gcas_activations + (gstate.gcas_active & ~state.guidance.gcas_active).astype(jnp.int32),
     )
     # a finite step of an active trajectory is taken; otherwise the old state stays
     take = h.active & finite
@@ -1218,7 +1240,8 @@ def simulate_sensors(config: SimConfig, params: SimParams, init: SimInit, truth:
     inputs, ext0 = draw_inputs(init, key, draw_index)
     noise0, est0, loop0 = _init_sensors(inputs, ext0, params, config)
     no = jnp.zeros((), bool)
-    s0 = SensorState(ext0, noise0, est0, loop0, jnp.zeros((), jnp.int32), jnp.ones((), bool), HealthFlags(*(no,) * 6))
+    flags0 = HealthFlags(*(no,) * 6, truth.log.alt_m[0] - truth.log.ground_m[0], jnp.zeros((), jnp.int32))
+    s0 = SensorState(ext0, noise0, est0, loop0, jnp.zeros((), jnp.int32), jnp.ones((), bool), flags0)
 
     @jax.checkpoint
     def inner(s, x):

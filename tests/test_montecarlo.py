@@ -116,9 +116,10 @@ def _write_scenario(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    """One persistent compilation cache for the subprocess tests (the 1-device program is compiled once)."""
-    return str(tmp_path_factory.mktemp("xla_cache"))
+def cache_dir():
+    """The suite's persistent compilation cache (tests/conftest.py): the subprocesses load the 1-device program
+    that the ``reference`` study compiled in this process instead of compiling it again."""
+    return os.environ["JAXNAV_TEST_XLA_CACHE"]
 
 
 def test_four_devices_and_two_processes_give_the_same_bits(tmp_path, reference, cache_dir):

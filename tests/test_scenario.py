@@ -18,7 +18,7 @@ from jaxnav.nav import imu
 
 G0 = 9.80665  # standard gravity [m/s²] (CGPM 1901), written out to check the unit conversions
 
-EXPECTED_EXAMPLES = {"simple_ins", "gcas_ridge", "gps_vs_dgps", "ins_dgps_fusion"}
+EXPECTED_EXAMPLES = {"simple_ins", "gcas_ridge", "gcas_study", "gps_vs_dgps", "ins_dgps_fusion"}
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def _error(d) -> S.ScenarioError:
 # --- shipped examples -------------------------------------------------------------------
 
 
-def test_all_four_examples_are_shipped():
+def test_the_examples_are_shipped():
     assert EXPECTED_EXAMPLES <= set(S.list_scenarios())
 
 

@@ -101,6 +101,16 @@ _CHAIN = jax.jit(jax.vmap(lambda p, i0, tr, key, i: sim.simulate_sensors(SETUP.c
                           in_axes=(None, None, None, None, 0)))  # fmt: skip
 
 
+def _assert_same_flags(shared, full):
+    """The flags equal; the minimum clearance (a height, computed along the truth) to rounding."""
+    for f in sim.HealthFlags._fields:
+        a, b = np.asarray(getattr(shared, f)), np.broadcast_to(np.asarray(getattr(full, f)), np.shape(getattr(full, f)))
+        if f == "min_clearance_m":
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=f)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=f)
+
+
 def test_every_logged_variable_of_a_draw_equals_the_full_loops():
     """Truth fields broadcast from the one flight, error fields per draw: each equals simulate's draw."""
     full, truth, run = _both(SETUP.init, jax.random.key(3))
@@ -112,9 +122,7 @@ def test_every_logged_variable_of_a_draw_equals_the_full_loops():
     # the draws differ from each other (their own errors)
     assert np.all(np.ptp(np.asarray(run.log.ins_pos_err_ned_m[:, -1]), axis=0) > 0.0)
     assert truth.steps.f_b_mps2.shape == (N_LOG * DECIMATE, 3) and bool(np.all(truth.steps.active))
-    flags = sim.health_flags(full.health)
-    for f in sim.HealthFlags._fields:
-        np.testing.assert_array_equal(getattr(run.flags, f), getattr(flags, f))
+    _assert_same_flags(run.flags, sim.health_flags(full.health))
 
 
 def test_draws_whose_external_ins_fails_are_flagged_as_in_the_full_loop():
@@ -125,8 +133,7 @@ def test_draws_whose_external_ins_fails_are_flagged_as_in_the_full_loop():
     full, _, run = _both(init, jax.random.key(1))
     bad = np.asarray(full.health.nonfinite)
     assert 0 < bad.sum() < N_DRAWS, bad
-    for f in sim.HealthFlags._fields:
-        np.testing.assert_array_equal(getattr(run.flags, f), getattr(sim.health_flags(full.health), f))
+    _assert_same_flags(run.flags, sim.health_flags(full.health))
     np.testing.assert_array_equal(np.asarray(run.log.active), np.asarray(full.log.active))
     # the draws that stayed finite agree with the full loop
     good = ~bad

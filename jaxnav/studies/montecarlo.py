@@ -85,6 +85,7 @@ __all__ = [
     "DEFAULT_VARIABLES",
     "FAILURE_FLAGS",
     "ROUTE_END_TIME_S",
+    "SUMMARIES",
     "ASSUMED_STEPS_PER_S",
     "CHECKPOINT_S",
     "check_writable_folder",
@@ -116,7 +117,10 @@ HORIZONTAL = "ins_horiz_err_m"
 FAILURE_FLAGS = ("crashed", "nonfinite", "supervisor_warning")
 #: Health flags that are counted and reported but do not exclude a draw.
 NOTED_FLAGS = ("envelope_exit", "circling", "finished")
-_FORMAT_VERSION = 1
+#: Per-draw numbers every study keeps (:data:`jaxnav.sim.HEALTH_SUMMARIES`): the smallest true height above
+#: the terrain [m] and the number of GCAS engagements, over the whole flight (every major step, not only logged ones).
+SUMMARIES = ("min_clearance_m", "gcas_activations")
+_FORMAT_VERSION = 2  # 2: chunk files hold the per-draw SUMMARIES
 #: Draws per compiled vmapped call (:func:`run_study`'s ``lanes``): the start of the flat part of the
 #: batch curves on a CPU core, for the whole loop per draw and for the shared truth (benchmarks/RESULTS.md).
 DEFAULT_LANES = 256
@@ -153,6 +157,8 @@ class StudyResult:
             (failed draws included, see ``used``).
         used: (n_draws,) bool, draw entered the statistics.
         flags: flag name → (n_draws,) bool (:data:`FAILURE_FLAGS`, :data:`NOTED_FLAGS`).
+        summaries: name → (n_draws,) every draw's :data:`SUMMARIES` (failed draws
+            included): ``min_clearance_m`` [m] float64, ``gcas_activations`` int.
         failed: list of dicts {"draw", "seed", "reasons"} of the excluded draws.
         n_draws, n_used: counts; seed: the master seed.
         scenario: the scenario's name.
@@ -181,6 +187,7 @@ class StudyResult:
     identical_reason: str | None = None
     time_note: str = ""
     truth_note: str = ""
+    summaries: dict = dataclasses.field(default_factory=dict)
 
     def summary(self) -> str:
         """A few lines of text: counts, failures, the flight time's origin and the final RMS errors."""
@@ -195,6 +202,13 @@ class StudyResult:
                          "and the RMS is one flight's error")
         for name in FAILURE_FLAGS + NOTED_FLAGS:
             lines.append(f"  {name}: {int(self.flags[name].sum())}")
+        if "min_clearance_m" in self.summaries and self.n_draws:
+            c = np.asarray(self.summaries["min_clearance_m"], np.float64)
+            lines.append(f"  minimum height above the terrain over the flight [m]: smallest {np.min(c):.1f}, "
+                         f"median {np.median(c):.1f}")
+        if "gcas_activations" in self.summaries and self.n_draws:
+            a = np.asarray(self.summaries["gcas_activations"])
+            lines.append(f"  GCAS engaged in {int(np.count_nonzero(a))} draws ({int(a.sum())} engagements)")
         if self.failed:
             shown = ", ".join(f"#{f['draw']} ({'+'.join(f['reasons'])})" for f in self.failed[:10])
             more = "" if len(self.failed) <= 10 else f" and {len(self.failed) - 10} more"
@@ -493,7 +507,7 @@ def _chunk_problem(path: str, lo: int, hi: int, variables) -> str | None:
             for k in variables:
                 if z[f"var__{k}"].shape[0] != hi - lo:
                     return f"var__{k} has {z[f'var__{k}'].shape[0]} rows, expected {hi - lo}"
-            for k in FAILURE_FLAGS + NOTED_FLAGS:
+            for k in FAILURE_FLAGS + NOTED_FLAGS + SUMMARIES:
                 z[f"flag__{k}"]
     except Exception as exc:  # noqa: BLE001 — any unreadable file is a corrupt chunk
         return f"{type(exc).__name__}: {exc}"
@@ -1117,6 +1131,7 @@ def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, 
     """
     names = tuple(variables) + ((HORIZONTAL,) if "ins_pos_err_ned_m" in variables else ())
     flags = {k: np.zeros(n_draws, bool) for k in FAILURE_FLAGS + NOTED_FLAGS}
+    summaries = {"min_clearance_m": np.full(n_draws, np.nan), "gcas_activations": np.zeros(n_draws, np.int64)}
     time_s = None
     count = 0
     shapes: dict = {}  # name → a draw's shape (n_log + 1, *components)
@@ -1126,7 +1141,7 @@ def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, 
     stack = None
     for c in range(n_chunks):
         path = chunk_path(c)
-        head = _read_chunk_members(path, ("draw", "time_s") + tuple(f"flag__{k}" for k in flags))
+        head = _read_chunk_members(path, ("draw", "time_s") + tuple(f"flag__{k}" for k in (*flags, *summaries)))
         draws = head["draw"]
         n = draws.size
         chunk_draws.append(draws)
@@ -1134,6 +1149,8 @@ def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, 
             time_s = head["time_s"]
         for k in flags:
             flags[k][draws] = head[f"flag__{k}"]
+        for k in summaries:
+            summaries[k][draws] = head[f"flag__{k}"]
         if not shapes:  # the layout of the flattened vector, from the first chunk
             end = 0
             for k, v in _chunk_values(path, names, n):
@@ -1206,7 +1223,7 @@ def _collect(out_dir, n_chunks, chunk_path, variables, percentiles, seed, name, 
     return StudyResult(
         time_s=np.asarray(time_s), variables=names, rms=rms, mean=mean, std=std, max_abs=mx,
         percentiles=tuple(percentiles), pct=pct, final=final, used=used, flags=flags, failed=failed,
-        n_draws=n_draws, n_used=int(count), seed=seed, scenario=name,
+        n_draws=n_draws, n_used=int(count), seed=seed, scenario=name, summaries=summaries,
     )  # fmt: skip
 
 
@@ -1214,7 +1231,8 @@ def result_arrays(r: StudyResult, extra_meta: dict | None = None) -> dict[str, n
     """The arrays of a study's ``result.npz`` (the one layout :func:`load_result` reads).
 
     Keys: ``time_s``, ``used``, ``percentiles``, ``<stat>__<variable>`` for stat
-    in rms, mean, std, max_abs, pct, final, ``flag__<name>``, and ``meta_json``
+    in rms, mean, std, max_abs, pct, final, ``flag__<name>``, ``summary__<name>``
+    (:data:`SUMMARIES`), and ``meta_json``
     (variables, failed draws, counts, seed, scenario, plus ``extra_meta``).
     """
     arrays = dict(time_s=np.asarray(r.time_s), used=np.asarray(r.used),
@@ -1224,6 +1242,8 @@ def result_arrays(r: StudyResult, extra_meta: dict | None = None) -> dict[str, n
             arrays[f"{stat}__{k}"] = np.asarray(getattr(r, stat)[k])
     for k, v in r.flags.items():
         arrays[f"flag__{k}"] = np.asarray(v)
+    for k, v in r.summaries.items():
+        arrays[f"summary__{k}"] = np.asarray(v)
     meta = dict(variables=list(r.variables), failed=r.failed, n_draws=int(r.n_draws), n_used=int(r.n_used),
                 seed=int(r.seed), scenario=r.scenario, identical_reason=r.identical_reason, time_note=r.time_note,
                 truth_note=r.truth_note,
@@ -1248,11 +1268,13 @@ def load_result(out_dir: str) -> StudyResult:
         names = tuple(meta["variables"])
         stats = {s: {k: z[f"{s}__{k}"] for k in names} for s in ("rms", "mean", "std", "max_abs", "pct", "final")}
         flags = {k: z[f"flag__{k}"] for k in FAILURE_FLAGS + NOTED_FLAGS}
+        summaries = {k: z[f"summary__{k}"] for k in SUMMARIES if f"summary__{k}" in z.files}
         return StudyResult(
             time_s=z["time_s"], variables=names, percentiles=tuple(float(p) for p in z["percentiles"]),
             used=z["used"], flags=flags, failed=meta["failed"], n_draws=meta["n_draws"], n_used=meta["n_used"],
             seed=meta["seed"], scenario=meta["scenario"], identical_reason=meta.get("identical_reason"),
-            time_note=meta.get("time_note", ""), truth_note=meta.get("truth_note", ""), **stats,
+            time_note=meta.get("time_note", ""), truth_note=meta.get("truth_note", ""), summaries=summaries,
+            **stats,
         )  # fmt: skip
 
 
