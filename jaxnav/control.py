@@ -70,6 +70,38 @@ the box of thesis Fig. 4.10: |n_y| ≤ 2 g lateral, −2 ≤ n_z ≤ 9 g normal
 * **Rudder** (Fig. 4.14): the spin stabiliser δr = k_s φ, plus the sideslip
   term of waypoint mode.
 
+Command limiter (an addition to the thesis)
+-------------------------------------------
+The guidance limits its n_z demand, but the pitch loop adds terms after
+that limit (the vertical-velocity damping K_γ v_D / V_T, the roll
+compensation) and a mode change (the GCAS hand-back) is a step in the
+demand; nothing kept the *flown* n_z or α inside the limits. Both modes
+therefore limit their pitch command to normal load-factor bounds [lo, hi]
+(:func:`load_factor_bounds_g`): the mode's limits (waypoint mode
+``nz_min_g``…``nz_max_g``, −1…5 g, or the limits the command carries — the
+guidance's waypoint/TF limits of the active leg; loadfactor mode
+``lf_nz_min_g``…``lf_nz_max_g``) intersected with an α limiter,
+
+    n_α,hi = n_z + (V_T / g)(α_max − α) / τ_α,   n_α,lo = n_z + (V_T / g)(α_min − α) / τ_α,
+
+which lets α approach its bound (−8°, 35°: inside the aero tables' −10…45°,
+with room for the overshoot of a pull at low speed — a 9 g demand at
+130 m/s peaks at α ≈ 38°, where without the limiter the aircraft departs)
+no faster than a first-order lag τ_α. In waypoint mode the bounds act on
+q_des through the quasi-steady relation n_z = cos θ cos φ + U Q / g (body-z
+acceleration −U Q with Ẇ = 0, thesis (4.18)), with a correction by the
+measured n_z that removes the residual of that relation (Ẇ, pitch-damping
+lag):
+
+    q_lim(n) = (g / U) (n − cos θ cos φ + K_nl clip(n − n_z, −Δn_max, Δn_max)),
+    q_des ← clip(q_des, q_lim(lo), q_lim(hi));
+
+while q_des is limited the pitch integrator integrates its error clipped to
+± ``limited_integral_rate_radps`` (no wind-up on the hand-back transient).
+In loadfactor mode the demand itself is limited, n_z,des ← clip(n_z,des,
+lo, hi), before q_ref and the n_z error are formed. Far from the bounds
+(gentle flight) the command passes unchanged.
+
 Gain scheduling (an addition to the thesis): the surface gains K_q, K_qi, K_n,
 K_ni, K_p, K_r, K_β are given at a reference dynamic pressure q̄_ref and scaled by
 q̄_ref / q̄ (limited to ``[1/4, 4]``), since a surface's moment is ∝ q̄.
@@ -132,6 +164,7 @@ __all__ = [
     "elevator_feedforward_rad",
     "measurements_from_flat_earth",
     "command_from_guidance",
+    "load_factor_bounds_g",
     "autopilot_step",
 ]
 
@@ -166,6 +199,10 @@ class AutopilotCommand(NamedTuple):
         loadfactor_des_b_g: (3,) demanded load-factor vector in body axes
             [g] (loadfactor mode): the direction of the specific force;
             (0, 0, −n) is a wings-level pull of n g.
+        nz_min_g, nz_max_g: optional () normal load-factor limits of waypoint
+            mode for this sample [g] (the guidance's limits of the active leg:
+            waypoint or terrain-follow); ``None`` (default) uses
+            ``AutopilotParams.nz_min_g`` / ``nz_max_g``.
     """
 
     mode: jax.Array
@@ -175,6 +212,8 @@ class AutopilotCommand(NamedTuple):
     roll_des_rad: jax.Array
     yaw_rate_des_radps: jax.Array
     loadfactor_des_b_g: jax.Array
+    nz_min_g: jax.Array | None = None
+    nz_max_g: jax.Array | None = None
 
 
 class AutopilotMeasurements(NamedTuple):
@@ -264,12 +303,25 @@ class AutopilotParams(NamedTuple):
         lf_nz_gain_rad_per_g: K_n of Fig. 4.12 [rad/g].
         lf_nz_integral_gain_rad_per_gs: K_ni [rad/(g s)].
         lf_nz_integral_limit_gs: limit of ∫e_n dt [g s].
+        lf_nz_integral_band_g: the n_z integrator runs only while |e_n| is
+            below this [g] (anti-windup, as the speed integrator's band).
         lf_roll_gain_per_s, lf_roll_integral_gain_per_s2, lf_roll_rate_gain_s:
             the roll loop of Fig. 4.13 (same meaning as in waypoint mode).
         lf_spin_gain: k_s of Fig. 4.14 [rad rudder per rad roll] (thesis 0.02).
         lf_ny_limit_g: lateral load-factor limit (thesis 2 g).
         lf_nz_min_g, lf_nz_max_g: normal load-factor limits (thesis −2, 9 g).
         q_ref_limit_radps: limit of the loadfactor pitch-rate reference [rad/s].
+        nz_min_g, nz_max_g: normal load-factor limits of waypoint mode [g]
+            (thesis §4.2.1.2: −1, 5 g), used when the command carries none.
+        alpha_min_limit_rad, alpha_max_limit_rad: α bounds the command
+            limiter keeps to [rad] (inside the aero tables' −10…45°).
+        alpha_limit_tau_s: time constant τ_α of the approach to an α bound [s].
+        nz_limit_gain: K_nl, gain of the measured-n_z correction of the
+            waypoint-mode pitch-rate bounds [-] (module notes).
+        nz_limit_correction_max_g: limit Δn_max of that correction [g].
+        limited_integral_rate_radps: while the pitch-rate command is limited,
+            the pitch integrator integrates q_des − Q clipped to ± this [rad/s]
+            (anti-windup on the large transient error of a limited command).
     """
 
     dt_s: jax.Array
@@ -303,6 +355,7 @@ class AutopilotParams(NamedTuple):
     lf_nz_gain_rad_per_g: jax.Array
     lf_nz_integral_gain_rad_per_gs: jax.Array
     lf_nz_integral_limit_gs: jax.Array
+    lf_nz_integral_band_g: jax.Array
     lf_roll_gain_per_s: jax.Array
     lf_roll_integral_gain_per_s2: jax.Array
     lf_roll_rate_gain_s: jax.Array
@@ -311,6 +364,14 @@ class AutopilotParams(NamedTuple):
     lf_nz_min_g: jax.Array
     lf_nz_max_g: jax.Array
     q_ref_limit_radps: jax.Array
+    nz_min_g: jax.Array
+    nz_max_g: jax.Array
+    alpha_min_limit_rad: jax.Array
+    alpha_max_limit_rad: jax.Array
+    alpha_limit_tau_s: jax.Array
+    nz_limit_gain: jax.Array
+    nz_limit_correction_max_g: jax.Array
+    limited_integral_rate_radps: jax.Array
 
 
 class AutopilotState(NamedTuple):
@@ -637,6 +698,7 @@ def default_autopilot_params(aircraft: F16Params | None = None, tables: Lineariz
         lf_nz_gain_rad_per_g=_f(0.03),
         lf_nz_integral_gain_rad_per_gs=_f(0.03),
         lf_nz_integral_limit_gs=_f(20.0),
+        lf_nz_integral_band_g=_f(3.0),
         lf_roll_gain_per_s=_f(3.0),
         lf_roll_integral_gain_per_s2=_f(0.5),
         lf_roll_rate_gain_s=_f(0.3),
@@ -645,6 +707,14 @@ def default_autopilot_params(aircraft: F16Params | None = None, tables: Lineariz
         lf_nz_min_g=_f(-2.0),
         lf_nz_max_g=_f(9.0),
         q_ref_limit_radps=_f(1.0),
+        nz_min_g=_f(-1.0),
+        nz_max_g=_f(5.0),
+        alpha_min_limit_rad=_f(-8.0 * _DEG),
+        alpha_max_limit_rad=_f(35.0 * _DEG),
+        alpha_limit_tau_s=_f(1.0),
+        nz_limit_gain=_f(3.0),
+        nz_limit_correction_max_g=_f(1.0),
+        limited_integral_rate_radps=_f(0.03),
     )
 
 
@@ -693,8 +763,9 @@ def measurements_from_flat_earth(
 def command_from_guidance(guidance_command: Any, roll_rad, params: AutopilotParams) -> AutopilotCommand:
     """Autopilot command from a ``jaxnav.guidance.GuidanceCommand``.
 
-    Takes mode, φ_D, r_D, the desired airspeed and the load-factor vector
-    as they are (a_x,des = 0: the guidance demands none). The guidance's
+    Takes mode, φ_D, r_D, the desired airspeed, the load-factor vector and
+    the mode's load-factor limits (``nz_min_g``, ``nz_max_g``, when the
+    command has them) as they are (a_x,des = 0: the guidance demands none). The guidance's
     a_z = −g (n_z − cos θ cos φ) already holds the turn's part of the
     body-z acceleration, −g tan φ sin φ in a level turn; with the roll
     compensation (4.19) on, that part is removed here so it is not applied
@@ -723,12 +794,57 @@ def command_from_guidance(guidance_command: Any, roll_rad, params: AutopilotPara
         roll_des_rad=_f(gc.roll_des_rad),
         yaw_rate_des_radps=_f(gc.yaw_rate_des_radps),
         loadfactor_des_b_g=jnp.asarray(gc.loadfactor_des_b_g, _F),
+        nz_min_g=None if getattr(gc, "nz_min_g", None) is None else _f(gc.nz_min_g),
+        nz_max_g=None if getattr(gc, "nz_max_g", None) is None else _f(gc.nz_max_g),
     )
 
 
 # ---------------------------------------------------------------------------
 # The step
 # ---------------------------------------------------------------------------
+
+
+def load_factor_bounds_g(nz_g, alpha_rad, airspeed_mps, nz_min_g, nz_max_g, params: AutopilotParams):
+    """Normal load-factor bounds of the command limiter: the mode's limits and the α limiter.
+
+    The α limiter asks that α approach its bound no faster than a first-order
+    lag of time constant τ_α. With the flight-path rate in the body's vertical
+    plane γ̇ = (g / V_T)(n_z − cos θ cos φ) and α̇ = Q − γ̇ (small β; Stevens &
+    Lewis 3rd ed. §2.5, the α equation with the lift written through n_z), a
+    pitch rate that makes the aircraft's n_z change to n gives, in the quasi-steady
+    limit, α̇ ≈ (g / V_T)(n − n_z); requiring α̇ ≤ (α_max − α)/τ_α and
+    α̇ ≥ (α_min − α)/τ_α bounds the commanded n by
+
+        n_α,hi = n_z + (V_T / g)(α_max − α) / τ_α
+        n_α,lo = n_z + (V_T / g)(α_min − α) / τ_α
+
+    (n_z the measured normal load factor). They are intersected with the
+    mode's limits [n_min, n_max]; where they conflict the α bound wins:
+
+        lo = min(max(n_min, n_α,lo), n_α,hi),   hi = max(min(n_max, n_α,hi), n_α,lo).
+
+    Far from the α bounds (α_min + τ_α g |n − n_z| / V_T < α < α_max − …) only
+    [n_min, n_max] acts; in gentle flight neither bound is reached and the
+    command passes unchanged.
+
+    Args:
+        nz_g: () measured normal load factor n_z = −f_z / g [g].
+        alpha_rad: () measured α [rad].
+        airspeed_mps: () V_T [m/s] (≥ 1).
+        nz_min_g, nz_max_g: () the mode's limits [g].
+        params: :class:`AutopilotParams` (``alpha_min_limit_rad``,
+            ``alpha_max_limit_rad``, ``alpha_limit_tau_s``, ``g_mps2``).
+
+    Returns:
+        (lo, hi): () bounds of the commanded n_z [g], lo ≤ hi.
+    """
+    p = params
+    k = _f(airspeed_mps) / (p.g_mps2 * p.alpha_limit_tau_s)
+    a_hi = _f(nz_g) + k * (p.alpha_max_limit_rad - _f(alpha_rad))
+    a_lo = _f(nz_g) + k * (p.alpha_min_limit_rad - _f(alpha_rad))
+    lo = jnp.minimum(jnp.maximum(_f(nz_min_g), a_lo), a_hi)
+    hi = jnp.maximum(jnp.minimum(_f(nz_max_g), a_hi), a_lo)
+    return lo, hi
 
 
 def _check_step(command, meas, params, state):
@@ -817,13 +933,28 @@ def autopilot_step(
         + p.roll_compensation * (g / vt) * jnp.tan(phi_c) * jnp.sin(phi_c)
     )
     q_des = jnp.clip(q_des, -p.q_des_limit_radps, p.q_des_limit_radps)
-    eq = q_des - Q
-    iq = jnp.clip(s.pitch_integral_rad + T * eq, -p.pitch_integral_limit_rad, p.pitch_integral_limit_rad)
-    el_wp = ff - kq * eq - p.pitch_integral_gain * sched * iq
     nz = -n_b[2]
-    en = nz_des - nz
-    q_ref = jnp.clip(g * (nz_des - jnp.cos(theta) * jnp.cos(phi)) / vt, -p.q_ref_limit_radps, p.q_ref_limit_radps)
-    inz = jnp.clip(s.lf_nz_integral_gs + T * en, -p.lf_nz_integral_limit_gs, p.lf_nz_integral_limit_gs)
+    c_grav = jnp.cos(theta) * jnp.cos(phi)
+    wp_lo = p.nz_min_g if c.nz_min_g is None else _f(c.nz_min_g)
+    wp_hi = p.nz_max_g if c.nz_max_g is None else _f(c.nz_max_g)
+    n_lo, n_hi = load_factor_bounds_g(nz, alpha, vt, wp_lo, wp_hi, p)
+    kn = p.nz_limit_gain
+    dn = p.nz_limit_correction_max_g
+    q_lo = g * (n_lo - c_grav + kn * jnp.clip(n_lo - nz, -dn, dn)) / U
+    q_hi = g * (n_hi - c_grav + kn * jnp.clip(n_hi - nz, -dn, dn)) / U
+    q_free = q_des
+    q_des = jnp.clip(q_des, q_lo, jnp.maximum(q_hi, q_lo))
+    eq = q_des - Q
+    e_int = jnp.where(q_des != q_free, jnp.clip(eq, -p.limited_integral_rate_radps, p.limited_integral_rate_radps), eq)
+    iq = jnp.clip(s.pitch_integral_rad + T * e_int, -p.pitch_integral_limit_rad, p.pitch_integral_limit_rad)
+    el_wp = ff - kq * eq - p.pitch_integral_gain * sched * iq
+    lf_lo, lf_hi = load_factor_bounds_g(nz, alpha, vt, p.lf_nz_min_g, p.lf_nz_max_g, p)
+    nz_cmd = jnp.clip(nz_des, lf_lo, lf_hi)
+    en = nz_cmd - nz
+    q_ref = jnp.clip(g * (nz_cmd - c_grav) / vt, -p.q_ref_limit_radps, p.q_ref_limit_radps)
+    # integrate only near the (limited) demand: no wind-up on a demand the aircraft cannot reach yet
+    near_n = (jnp.abs(en) < p.lf_nz_integral_band_g).astype(_F)
+    inz = jnp.clip(s.lf_nz_integral_gs + T * en * near_n, -p.lf_nz_integral_limit_gs, p.lf_nz_integral_limit_gs)
     el_lf = ff - kq * (q_ref - Q) - sched * (p.lf_nz_gain_rad_per_g * en + p.lf_nz_integral_gain_rad_per_gs * inz)
     elevator = jnp.where(lf, el_lf, el_wp)
 

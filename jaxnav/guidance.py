@@ -418,6 +418,10 @@ class GuidanceCommand(NamedTuple):
         clearance_pred_m: () GCAS predicted height above terrain [m].
         wp_index: () int32, active waypoint after this sample's switching.
         terrain_follow: () bool, TF logic of the active waypoint.
+        nz_min_g, nz_max_g: () the normal load-factor limits of this sample's
+            mode [g] (waypoint or TF leg; loadfactor mode): the bounds the
+            autopilot keeps the flown n_z within (:mod:`jaxnav.control`,
+            command limiter).
     """
 
     mode: jax.Array
@@ -435,6 +439,8 @@ class GuidanceCommand(NamedTuple):
     clearance_pred_m: jax.Array
     wp_index: jax.Array
     terrain_follow: jax.Array
+    nz_min_g: jax.Array
+    nz_max_g: jax.Array
 
 
 def init_guidance_state() -> GuidanceState:
@@ -886,6 +892,8 @@ def guidance_step(
         clearance_pred_m=clearance,
         wp_index=new_idx,
         terrain_follow=tf,
+        nz_min_g=jnp.where(gcas_active, params.nz_min_lf_g, jnp.where(tf, params.nz_min_tf_g, params.nz_min_wp_g)),
+        nz_max_g=jnp.where(gcas_active, params.nz_max_lf_g, jnp.where(tf, params.nz_max_tf_g, params.nz_max_wp_g)),
     )
 
     # 5. circling detector

@@ -145,8 +145,11 @@ def test_level_trims_reproduce_table_3_6_2_to_printed_digits():
 
 
 def test_table_3_6_2_at_130_ft_s_needs_alpha_beyond_table_so_no_trim():
-    # the book prints alpha = 45.6 deg at 130 ft/s, beyond the 45 deg data limit
-    with pytest.raises(ValueError, match=r"no trim at 39\.62 m/s, 0 m: .*α at its upper limit 45°"):
+    # the book prints alpha = 45.6 deg at 130 ft/s, beyond the 45 deg data limit; the message
+    # names the α table bound (not "too slow") and the option that extrapolates the tables
+    # (tests/test_limits.py checks the extrapolated trim against the book's column)
+    with pytest.raises(ValueError, match=r"no trim at 39\.62 m/s, 0 m: .*α at its upper limit 45° "
+                       r"\(the α range of the aero tables; trim_level\(\.\.\., extrapolate=True\)"):  # fmt: skip
         trim_level(130.0 * FT, 0.0, default_params(0.35), g_mps2=G_BOOK)
 
 
@@ -269,11 +272,11 @@ def test_trimmed_level_flight_stays_trimmed_for_60_s_open_loop():
 def test_no_trim_raises_value_error_naming_condition_limit_and_residual():
     params = default_params(0.35)
     with pytest.raises(ValueError, match=r"trim_level: no trim at 40 m/s, 1000 m: .*α at its upper limit 45° "
-                       r"\(below the stall/α limit.*residual norm"):  # fmt: skip
+                       r"\(the α range of the aero tables.*residual norm"):  # fmt: skip
         trim_level(40.0, 1000.0, params)
     # 15 km, 160 m/s: the public engine model's maximum thrust is too small
     # (175 m/s trims there with throttle 0.99; 200 m/s, the thesis' point, with 0.88)
-    with pytest.raises(ValueError, match=r"no trim at 160 m/s, 1.5e\+04 m: throttle at its upper limit.*not enough thrust"):
+    with pytest.raises(ValueError, match=r"no trim at 160 m/s, 1.5e\+04 m: throttle at its upper limit 1 \(not enough thrust\)"):
         trim_level(160.0, 15000.0, params)
     assert 0.85 < float(trim_level(200.0, 15000.0, params).controls.throttle) < 0.9
     with pytest.raises(ValueError, match="airspeed_mps must be positive"):

@@ -112,6 +112,9 @@ TRIM_RESIDUALS = ("vt_dot_over_vt", "alpha_dot", "beta_dot", "p_dot", "q_dot", "
 _DEG = math.pi / 180.0
 #: α range of the aerodynamic tables, S&L App. A.8 [rad].
 _ALPHA_LIMITS_RAD = (-10.0 * _DEG, 45.0 * _DEG)
+# with ``extrapolate``: one α-table step (5°) beyond each end, where the tables' linear
+# extrapolation from the end segment (the book's own table routines, App. A) is used
+_ALPHA_LIMITS_EXTRAPOLATED_RAD = (-15.0 * _DEG, 50.0 * _DEG)
 #: β range of the sideslip tables, S&L App. A.8 [rad].
 _BETA_LIMIT_RAD = 30.0 * _DEG
 
@@ -204,24 +207,26 @@ def rate_of_climb_pitch_rad(alpha_rad, beta_rad, roll_rad, gamma_rad):
 # ---------------------------------------------------------------------------
 
 
-def trim_bounds(params: F16Params) -> tuple[jax.Array, jax.Array]:
+def trim_bounds(params: F16Params, *, extrapolate: bool = False) -> tuple[jax.Array, jax.Array]:
     """Lower and upper bounds of the trim unknowns (order :data:`TRIM_UNKNOWNS`).
 
     Throttle 0 … 1; surfaces within the actuator position limits (S&L App.
-    A.4: ±25°, ±21.5°, ±30°); α within the table range −10° … 45° and
-    β within ±30° (App. A.8).
+    A.4: ±25°, ±21.5°, ±30°); α within the table range −10° … 45° (with
+    ``extrapolate``: −15° … 50°, one 5° table step beyond each end, where the
+    aero tables are extrapolated linearly from their end segments as the
+    book's table routines do) and β within ±30° (App. A.8).
 
     Args:
         params: :class:`jaxnav.aircraft.F16Params` (its actuator limits).
+        extrapolate: static; widen the α bounds past the tables.
 
     Returns:
         (lower (6,), upper (6,)).
     """
+    a_lo, a_hi = _ALPHA_LIMITS_EXTRAPOLATED_RAD if extrapolate else _ALPHA_LIMITS_RAD
     lim = jnp.asarray(params.actuators.limit_rad, dtype=jnp.float64)
-    lo = jnp.concatenate(
-        [jnp.zeros(1), -lim, jnp.asarray([_ALPHA_LIMITS_RAD[0], -_BETA_LIMIT_RAD])]
-    )
-    hi = jnp.concatenate([jnp.ones(1), lim, jnp.asarray([_ALPHA_LIMITS_RAD[1], _BETA_LIMIT_RAD])])
+    lo = jnp.concatenate([jnp.zeros(1), -lim, jnp.asarray([a_lo, -_BETA_LIMIT_RAD])])
+    hi = jnp.concatenate([jnp.ones(1), lim, jnp.asarray([a_hi, _BETA_LIMIT_RAD])])
     return lo, hi
 
 
@@ -329,6 +334,7 @@ def trim_core(
     g_mps2=STANDARD_GRAVITY_MPS2,
     max_iter: int = 100,
     tol: float = 1e-9,
+    extrapolate: bool = False,
 ) -> TrimResult:
     """Trim the F-16 (pure, traced; jit/vmap/grad-safe; never raises on values).
 
@@ -361,6 +367,9 @@ def trim_core(
             :data:`jaxnav.aircraft.SOURCE_GRAVITY_MPS2`).
         max_iter: static maximum number of iterations.
         tol: static residual-norm tolerance of ``converged``.
+        extrapolate: static; let α go one table step past the aero tables
+            (:func:`trim_bounds`: −15° … 50°, the tables extrapolated
+            linearly) instead of stopping at −10° … 45°.
 
     Returns:
         :class:`TrimResult`.
@@ -369,7 +378,7 @@ def trim_core(
     cond = _Condition(
         *(jnp.asarray(v, dtype=f) for v in (airspeed_mps, alt_m, gamma_rad, turn_rate_radps, pitch_rate_radps, yaw_rad, g_mps2))
     )
-    lo, hi = trim_bounds(params)
+    lo, hi = trim_bounds(params, extrapolate=extrapolate)
     mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
 
     def residual(x):
@@ -402,7 +411,7 @@ def trim_core(
 # User-facing wrappers
 # ---------------------------------------------------------------------------
 
-_trim_core_jit = jax.jit(trim_core, static_argnames=("config", "max_iter", "tol"))
+_trim_core_jit = jax.jit(trim_core, static_argnames=("config", "max_iter", "tol", "extrapolate"))
 
 
 def _scalar(func: str, name: str, value) -> float:
@@ -415,29 +424,42 @@ def _scalar(func: str, name: str, value) -> float:
     return v
 
 
-def _no_trim_reason(x, params, airspeed_mps) -> str:
-    lo, hi = (jax.device_get(b) for b in trim_bounds(params))
+def _no_trim_reason(x, params, extrapolate: bool) -> str:
+    """Which bounds of :func:`trim_bounds` stop the solver, with their values."""
+    lo, hi = (jax.device_get(b) for b in trim_bounds(params, extrapolate=extrapolate))
     names = ("throttle", "elevator", "aileron", "rudder", "α", "β")
+    what = {
+        0: "not enough thrust", 1: "the elevator's deflection limit", 2: "the aileron's deflection limit",
+        3: "the rudder's deflection limit",
+        4: ("the α range of the extrapolated aero tables" if extrapolate else
+            "the α range of the aero tables; trim_level(..., extrapolate=True) extrapolates them to "
+            f"{_ALPHA_LIMITS_EXTRAPOLATED_RAD[0] / _DEG:.4g}° … {_ALPHA_LIMITS_EXTRAPOLATED_RAD[1] / _DEG:.4g}°"),
+        5: "the β range of the aero tables",
+    }
     reasons = []
     for k, name in enumerate(names):
         width = hi[k] - lo[k]
         scale = 1.0 if k == 0 else 1.0 / _DEG
         unit = "" if k == 0 else "°"
         if x[k] >= hi[k] - 1e-2 * width:
-            reasons.append(f"{name} at its upper limit {hi[k] * scale:.4g}{unit}")
+            side, bound = "upper", hi[k]
         elif x[k] <= lo[k] + 1e-2 * width:
-            reasons.append(f"{name} at its lower limit {lo[k] * scale:.4g}{unit}")
+            side, bound = "lower", lo[k]
+        else:
+            continue
+        reason = f"{name} at its {side} limit {bound * scale:.4g}{unit}"
+        if k == 0 and side == "lower":
+            reason += " (too much thrust at idle)"
+        else:
+            reason += f" ({what[k]})"
+        reasons.append(reason)
     if not reasons:
         return "the solver found no root inside the bounds"
-    text = ", ".join(reasons)
-    if x[4] >= hi[4] - 1e-2 * (hi[4] - lo[4]):
-        text += f" (below the stall/α limit: {airspeed_mps:.4g} m/s is too slow)"
-    elif x[0] >= 1.0 - 1e-2:
-        text += " (not enough thrust)"
-    return text
+    return ", ".join(reasons)
 
 
-def _run(func, airspeed_mps, alt_m, params, gamma_rad, turn_rate_radps, pitch_rate_radps, yaw_rad, config, g_mps2, max_iter, tol):
+def _run(func, airspeed_mps, alt_m, params, gamma_rad, turn_rate_radps, pitch_rate_radps, yaw_rad, config, g_mps2, max_iter, tol,
+         extrapolate=False):
     vt = _scalar(func, "airspeed_mps", airspeed_mps)
     if vt <= 0.0:
         raise ValueError(f"{func}: airspeed_mps must be positive, got {vt}")
@@ -457,12 +479,15 @@ def _run(func, airspeed_mps, alt_m, params, gamma_rad, turn_rate_radps, pitch_ra
         raise ValueError(f"{func}: params must be an F16Params, got {type(params).__name__}")
     if not isinstance(max_iter, int) or max_iter < 1:
         raise ValueError(f"{func}: max_iter must be a positive integer, got {max_iter!r}")
+    if not isinstance(extrapolate, bool):
+        raise ValueError(f"{func}: extrapolate must be True or False, got {extrapolate!r}")
     f = jnp.float64
     # strong float64 leaves: a weak-typed leaf (jnp.asarray(0.3)) would retrace
     params = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=f), params)
     res = _trim_core_jit(
         jnp.asarray(vt, f), jnp.asarray(h, f), params, jnp.asarray(gam, f), jnp.asarray(w, f), jnp.asarray(q, f),
         yaw_rad=jnp.asarray(yaw, f), config=config, g_mps2=jnp.asarray(g, f), max_iter=max_iter, tol=float(tol),
+        extrapolate=extrapolate,
     )  # fmt: skip
     if not bool(res.converged):
         c = res.controls
@@ -477,7 +502,7 @@ def _run(func, airspeed_mps, alt_m, params, gamma_rad, turn_rate_radps, pitch_ra
         if q != 0.0:
             extra += f", pull-up rate {q:.4g} rad/s"
         raise ValueError(
-            f"{func}: no trim at {vt:.4g} m/s, {h:.4g} m{extra}: {_no_trim_reason(x, params, vt)}; "
+            f"{func}: no trim at {vt:.4g} m/s, {h:.4g} m{extra}: {_no_trim_reason(x, params, extrapolate)}; "
             f"residual norm {float(res.residual_norm):.3g} (tolerance {tol:.3g}) after "
             f"{int(res.iterations)} iterations"
         )
@@ -495,6 +520,7 @@ def trim_level(
     g_mps2=STANDARD_GRAVITY_MPS2,
     max_iter: int = 100,
     tol: float = 1e-9,
+    extrapolate: bool = False,
 ) -> TrimResult:
     """Trim steady wings-level flight: level (γ = 0) or a steady climb/descent.
 
@@ -514,16 +540,23 @@ def trim_level(
         g_mps2: () gravity [m/s²] (book values: SOURCE_GRAVITY_MPS2).
         max_iter: maximum solver iterations.
         tol: residual-norm tolerance.
+        extrapolate: allow α one table step past the aero tables (−15° … 50°,
+            tables extrapolated linearly; :func:`trim_bounds`), e.g. the
+            book's 130 ft/s point at α ≈ 45.6°. Default False: α stays in
+            the tables' −10° … 45°.
 
     Returns:
         :class:`TrimResult` (converged).
 
     Raises:
         ValueError: for bad arguments, or when no trim exists within the
-            bounds (the message names the flight condition, the limiting
-            unknown and the residual).
+            bounds (the message names the flight condition, each unknown
+            stopped at a bound with that bound's value and what it stands for
+            — the α table range, the throttle (thrust), a surface's
+            deflection limit — and the residual).
     """
-    return _run("trim_level", airspeed_mps, alt_m, params, gamma_rad, 0.0, 0.0, yaw_rad, config, g_mps2, max_iter, tol)
+    return _run("trim_level", airspeed_mps, alt_m, params, gamma_rad, 0.0, 0.0, yaw_rad, config, g_mps2, max_iter, tol,
+                extrapolate=extrapolate)
 
 
 def trim_turn(
@@ -538,6 +571,7 @@ def trim_turn(
     g_mps2=STANDARD_GRAVITY_MPS2,
     max_iter: int = 100,
     tol: float = 1e-9,
+    extrapolate: bool = False,
 ) -> TrimResult:
     """Trim a steady coordinated turn (optionally climbing), S&L 3rd ed. §3.6.
 
@@ -552,7 +586,7 @@ def trim_turn(
         turn_rate_radps: () turn rate ψ̇ [rad/s] (positive: right turn).
         params: :class:`jaxnav.aircraft.F16Params` (default ``default_params()``).
         gamma_rad: () flight-path angle γ [rad].
-        yaw_rad, config, g_mps2, max_iter, tol: as :func:`trim_level`.
+        yaw_rad, config, g_mps2, max_iter, tol, extrapolate: as :func:`trim_level`.
 
     Returns:
         :class:`TrimResult` (converged).
@@ -560,7 +594,8 @@ def trim_turn(
     Raises:
         ValueError: for bad arguments, or when no trim exists within the bounds.
     """
-    return _run("trim_turn", airspeed_mps, alt_m, params, gamma_rad, turn_rate_radps, 0.0, yaw_rad, config, g_mps2, max_iter, tol)
+    return _run("trim_turn", airspeed_mps, alt_m, params, gamma_rad, turn_rate_radps, 0.0, yaw_rad, config, g_mps2, max_iter, tol,
+                extrapolate=extrapolate)
 
 
 def trim_pullup(
@@ -575,6 +610,7 @@ def trim_pullup(
     g_mps2=STANDARD_GRAVITY_MPS2,
     max_iter: int = 100,
     tol: float = 1e-9,
+    extrapolate: bool = False,
 ) -> TrimResult:
     """Trim a wings-level pull-up at the instant θ = α + γ, S&L 3rd ed. §3.6.
 
@@ -587,7 +623,7 @@ def trim_pullup(
         pitch_rate_radps: () pull-up rate θ̇ = Q [rad/s].
         params: :class:`jaxnav.aircraft.F16Params` (default ``default_params()``).
         gamma_rad: () flight-path angle γ at the instant [rad].
-        yaw_rad, config, g_mps2, max_iter, tol: as :func:`trim_level`.
+        yaw_rad, config, g_mps2, max_iter, tol, extrapolate: as :func:`trim_level`.
 
     Returns:
         :class:`TrimResult` (converged).
@@ -595,4 +631,5 @@ def trim_pullup(
     Raises:
         ValueError: for bad arguments, or when no trim exists within the bounds.
     """
-    return _run("trim_pullup", airspeed_mps, alt_m, params, gamma_rad, 0.0, pitch_rate_radps, yaw_rad, config, g_mps2, max_iter, tol)
+    return _run("trim_pullup", airspeed_mps, alt_m, params, gamma_rad, 0.0, pitch_rate_radps, yaw_rad, config, g_mps2, max_iter, tol,
+                extrapolate=extrapolate)
