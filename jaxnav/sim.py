@@ -39,9 +39,10 @@ One major step of length T (:func:`sim_step`):
    then re-orthonormalised;
 4. health flags (thesis "failure is data"): ground contact, non-finite
    state, supervisor divergence, envelope exit, circling, route end. A
-   trajectory that has crashed, finished or become non-finite is frozen
-   (its state no longer changes), so fixed-length scans and ``vmap`` over
-   many draws stay valid.
+   trajectory that has crashed or become non-finite is frozen (its state
+   no longer changes), so fixed-length scans and ``vmap`` over many draws
+   stay valid; past the route end it keeps flying (the guidance holds the
+   last heading and altitude command) until the flight time ends or it crashes.
 
 Randomness is counter-based (``docs/architecture.md``, "Random streams"):
 draw i's keys are :func:`jaxnav.streams.fan_out` of (master, i) — the IMU
@@ -157,9 +158,13 @@ class Health(NamedTuple):
         envelope_exit: () bool, airspeed or α or |β| left the model's range
             (:class:`EnvelopeLimits`).
         circling: () bool, the guidance' circling detector fired.
-        finished: () bool, the last waypoint was reached.
+        finished: () bool, the last waypoint was reached (the route is
+            complete; the aircraft flies on, holding the heading it had there
+            and the last waypoint's altitude and airspeed:
+            :func:`jaxnav.guidance.guidance_step`).
         active: () bool, the trajectory is still being integrated
-            (False once crashed, finished or non-finite).
+            (False once crashed or non-finite; reaching the route end does
+            not stop it, so a route planned into the ground crashes).
     """
 
     crashed: jax.Array
@@ -878,7 +883,7 @@ def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimCon
         envelope_exit=h.envelope_exit | env_exit,
         circling=h.circling | gstate.circling,
         finished=h.finished | gstate.finished,
-        active=h.active & finite & ~crashed & ~gstate.finished,
+        active=h.active & finite & ~crashed,
     )
     # a finite step of an active trajectory is taken; otherwise the old state stays
     take = h.active & finite

@@ -70,14 +70,28 @@ def test_every_waypoint_reached_in_order_within_tolerance_without_crash(route_se
     assert not bool(h.envelope_exit) and not bool(h.circling) and not bool(h.supervisor.warning)
     assert float(np.min(log["alt_m"] - log["ground_m"])) > 300.0  # legs planned ≥ 300 m above the terrain
     assert not np.any(log["gcas_active"])
-    # waypoint mode: finished ⇒ frozen; the route took ≈ 527 s
-    t_end = float(log["time_s"][log["active"]].max())
+    # the route took ≈ 527 s (the last circle entered then)
+    t_end = float(log["time_s"][rows[-1]])
     assert 480.0 < t_end < 580.0
+    # past the route end the aircraft flies on to the end of the flight time (not frozen),
+    # holding the heading it had there and the last waypoint's altitude
+    assert bool(h.active) and bool(np.all(log["active"]))
+    hold = log["time_s"] > t_end + 30.0
+    assert hold.sum() * LOG_DT_S > 30.0
+    yaw_end = log["euler_rad"][rows[-1], 0]
+    assert np.degrees(np.abs(np.angle(np.exp(1j * (log["euler_rad"][hold, 0] - yaw_end))))).max() < 2.0
+    assert np.abs(log["alt_m"][hold] - float(route.alt_m[n - 1])).max() < 30.0
+
+
+def _en_route(log, route):
+    """Active rows up to the arrival at the last waypoint (the hold past it is checked separately)."""
+    last = _arrival_rows(log, route)[-1]
+    return log["active"] & (np.arange(log["active"].size) <= last)
 
 
 def test_load_factor_limits_and_sideslip_in_turns(route_setup, flight):
     _, log = flight
-    act = log["active"]
+    act = _en_route(log, route_setup.params.route)
     nz_g = -log["load_factor_b"][act, 2]  # normal load factor, +1 in level flight
     # waypoint mode limits −1 … 5 g (thesis (4.17)); measured −0.64 … 2.46 g
     assert nz_g.min() >= -1.0 and nz_g.max() <= 5.0
@@ -94,7 +108,7 @@ def test_altitude_and_airspeed_tracking_in_steady_segments(route_setup, flight):
     _, log = flight
     route = route_setup.params.route
     gp = route_setup.params.guidance
-    act = log["active"]
+    act = _en_route(log, route)
     wp = np.minimum(log["wp_index"], route.lat_rad.shape[0] - 1)
     v_err = log["airspeed_mps"] - np.asarray(route.airspeed_mps)[wp]
     rows = _arrival_rows(log, route)
@@ -154,7 +168,7 @@ def test_preliminary_path_agrees_with_the_flown_path(route_setup, flight):
     assert report.finished and report.crash is None and report.unreachable_waypoint is None
     v = np.asarray(path.valid)
     plat, plon = np.asarray(path.lat_rad)[v], np.asarray(path.lon_rad)[v]
-    act = log["active"]
+    act = _en_route(log, route)
     # horizontal distance of every flown point from the nearest planned point (planned
     # samples ≤ 2 s · 280 m/s apart on straight legs; 0.1 s in turns)
     n_per_rad = np.asarray(earth.north_east_m_per_rad(jnp.asarray(log["lat_rad"][act]), jnp.asarray(log["alt_m"][act])).north_m_per_rad)
