@@ -99,7 +99,9 @@ lag):
 while q_des is limited the pitch integrator integrates its error clipped to
 ± ``limited_integral_rate_radps`` (no wind-up on the hand-back transient).
 In loadfactor mode the demand itself is limited, n_z,des ← clip(n_z,des,
-lo, hi), before q_ref and the n_z error are formed. Far from the bounds
+lo, hi), before q_ref and the n_z error are formed, and the n_z integrator
+runs only while |e_n| < ``lf_nz_integral_band_g`` (3 g): a demand the
+aircraft cannot reach (9 g at low speed) no longer winds it up. Far from the bounds
 (gentle flight) the command passes unchanged.
 
 Gain scheduling (an addition to the thesis): the surface gains K_q, K_qi, K_n,

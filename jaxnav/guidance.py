@@ -12,11 +12,15 @@ reference signals for the autopilot, once per controller sample:
   γ_D = atan(h_diff / (K_h · distance)) limited, true flight-path angle
   γ_T = θ − α cos φ − β sin φ, and from Δγ = γ_D − γ_T a normal load-factor
   demand n_z (and the equivalent body-z acceleration) limited to −1…5 g in
-  waypoint mode and −2…9 g in terrain-follow (TF) mode;
+  waypoint mode and −2…9 g in terrain-follow (TF) mode; the command also
+  carries the limits of its mode (``nz_min_g``, ``nz_max_g``), which the
+  autopilot's command limiter keeps the *flown* n_z within
+  (:mod:`jaxnav.control`);
 * **waypoint switching**: a waypoint is reached when the *horizontal*
   distance is below its tolerance (altitude is not required); the last one
   sets ``finished``, after which the heading at that moment and the last
-  waypoint's altitude and airspeed are held;
+  waypoint's altitude and airspeed are held (the aircraft flies on: a route
+  planned into the ground ends in the ground, :class:`jaxnav.sim.Health`);
 * **GCAS** (thesis §4.2.2): the position ``gcas_horizon_s`` ahead is
   predicted by straight-line extrapolation of the NED velocity; if the
   predicted height above the terrain there is below ``gcas_threshold_m`` the
