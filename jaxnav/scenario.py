@@ -138,6 +138,8 @@ __all__ = [
 
 #: Solver names accepted in ``simulation.solver``.
 SOLVERS = ("rk4", "rk45", "abm4", "abmvar")
+#: What a flight does at its last waypoint (``simulation.route_end``): fly on holding the last command, or end.
+ROUTE_ENDS = ("hold", "stop")
 #: Named terrains accepted in ``terrain.name`` (besides a path to a .hgt or .npz file).
 TERRAIN_CHOICES = ("jacksboro", "vancouver", "flat")
 #: Receiver kinds accepted in ``gps.mode`` (thesis App. B §7.4).
@@ -506,7 +508,14 @@ class SimulationConfig:
         substeps: solver steps per major step of the fixed-step solvers, 1…1000.
         max_steps: step attempts per major step of the adaptive solvers, 1…10⁶.
         max_time_s: simulated time limit [s], (0, 10⁶], or −1: until the end
-            of the waypoint list (thesis App. B §3.4).
+            of the waypoint list (thesis App. B §3.4; a compiled flight needs a
+            length, so 600 s unless a time is given, and with ``route_end =
+            "hold"`` the flight goes on past the last waypoint to that time).
+        route_end: what happens at the last waypoint, one of :data:`ROUTE_ENDS`:
+            ``"hold"`` (default) the guidance holds its last heading, altitude
+            and airspeed command and the aircraft flies on (a route planned
+            into the ground crashes); ``"stop"`` the trajectory ends there
+            (the logs keep its final state).
         subsystems: :class:`SubsystemConfig`.
         outputs: :class:`OutputConfig`.
     """
@@ -518,6 +527,7 @@ class SimulationConfig:
     substeps: int = 1
     max_steps: int = 1024
     max_time_s: float = -1.0
+    route_end: str = "hold"
     subsystems: SubsystemConfig = SubsystemConfig()
     outputs: OutputConfig = OutputConfig()
 
@@ -1307,6 +1317,7 @@ _SIMULATION = _table(SimulationConfig, {
     "substeps": _integer(1, 1000),
     "max_steps": _integer(1, 10**6),
     "max_time_s": _max_time,
+    "route_end": _choice(ROUTE_ENDS),
     "subsystems": _SUBSYSTEMS,
     "outputs": _OUTPUTS,
 }, check=_check_simulation)

@@ -39,9 +39,10 @@ One major step of length T (:func:`sim_step`):
    then re-orthonormalised;
 4. health flags (thesis "failure is data"): ground contact, non-finite
    state, supervisor divergence, envelope exit, circling, route end. A
-   trajectory that has crashed, finished or become non-finite is frozen
-   (its state no longer changes), so fixed-length scans and ``vmap`` over
-   many draws stay valid.
+   trajectory that has crashed or become non-finite is frozen (its state
+   no longer changes), so fixed-length scans and ``vmap`` over many draws
+   stay valid; past the route end it keeps flying (the guidance holds the
+   last heading and altitude command) until the flight time ends or it crashes.
 
 Randomness is counter-based (``docs/architecture.md``, "Random streams"):
 draw i's keys are :func:`jaxnav.streams.fan_out` of (master, i) — the IMU
@@ -157,9 +158,13 @@ class Health(NamedTuple):
         envelope_exit: () bool, airspeed or α or |β| left the model's range
             (:class:`EnvelopeLimits`).
         circling: () bool, the guidance' circling detector fired.
-        finished: () bool, the last waypoint was reached.
+        finished: () bool, the last waypoint was reached (the route is
+            complete; the aircraft flies on, holding the heading it had there
+            and the last waypoint's altitude and airspeed:
+            :func:`jaxnav.guidance.guidance_step`).
         active: () bool, the trajectory is still being integrated
-            (False once crashed, finished or non-finite).
+            (False once crashed or non-finite; reaching the route end does
+            not stop it, so a route planned into the ground crashes).
         min_clearance_m: () the smallest true height above the terrain so far,
             min over t_0 and every major step's end of h − h_terrain(φ, λ) [m]
             (negative after ground contact: the depth at the end of the step that hit).
@@ -270,6 +275,10 @@ class SimParams(NamedTuple):
             checks of the dynamics.
         baro_gains: :class:`jaxnav.nav.strapdown.BaroGains` of the external
             INS' baro-inertial loop (used with ``SimConfig.baro_aiding``).
+        route_end_stop: () bool, or None (False): True ends the trajectory when
+            the last waypoint is reached (it logs its final state from then on,
+            the scenario's ``simulation.route_end = "stop"``); False flies on
+            past it, the guidance holding its last command (``"hold"``).
     """
 
     aircraft: F16Params
@@ -281,6 +290,14 @@ class SimParams(NamedTuple):
     envelope: EnvelopeLimits
     open_loop: jax.Array
     baro_gains: BaroGains = None
+    route_end_stop: jax.Array = None
+
+
+def _stops_at_route_end(params: SimParams) -> jax.Array:
+    """``params.route_end_stop`` as a () bool (None: hold, fly on past the route end)."""
+    if params.route_end_stop is None:
+        return jnp.zeros((), bool)
+    return jnp.asarray(params.route_end_stop, bool)
 
 
 class SimInit(NamedTuple):
@@ -898,7 +915,7 @@ def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimCon
         envelope_exit=h.envelope_exit | env_exit,
         circling=h.circling | gstate.circling,
         finished=h.finished | gstate.finished,
-        active=h.active & finite & ~crashed & ~gstate.finished,
+        active=h.active & finite & ~crashed & ~(gstate.finished & _stops_at_route_end(params)),
         min_clearance_m=jnp.where(finite_truth, jnp.minimum(h.min_clearance_m, clear1), h.min_clearance_m),
         gcas_activations=h.gcas_activations + (gstate.gcas_active & ~state.guidance.gcas_active).astype(jnp.int32),
     )

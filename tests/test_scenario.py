@@ -169,6 +169,7 @@ INVALID = [
     ("simulation.outputs.aero_decimation", 2.0, "an integer in [1,"),
     ("simulation.solver", "rk5", "did you mean 'rk45'"),
     ("simulation.solver", "RK4", "one of 'rk4', 'rk45', 'abm4', 'abmvar'"),
+    ("simulation.route_end", "land", "one of 'hold', 'stop'"),
     ("montecarlo.draws", 0, "an integer in [1,"),
     ("montecarlo.seed", -1, "an integer in [0,"),
     ("sensors.imu.preset", "tactcal", "did you mean 'tactical'"),

@@ -326,8 +326,9 @@ def flight_time_s(scenario, max_time_s: float | None = None) -> tuple[float, str
     ``max_time_s`` wins; else the scenario's ``simulation.max_time_s``; a
     scenario value of −1 ("until the end of the route", thesis App. B §3.4)
     becomes :data:`ROUTE_END_TIME_S` = 600 s, since a compiled flight has a
-    fixed number of steps (a flight that finishes its route earlier stops
-    integrating, ``health.finished``, and logs its final state to the end).
+    fixed number of steps (a flight that finishes its route earlier holds its
+    last command and flies on, or with ``simulation.route_end = "stop"`` stops
+    integrating there, ``health.finished``, and logs its final state to the end).
 
     Args:
         scenario: a :class:`jaxnav.scenario.Scenario`.

@@ -166,6 +166,7 @@ def closed_loop_setup(scenario, **config_overrides) -> SimSetup:
         envelope=default_envelope(),
         open_loop=jnp.zeros((), bool),
         baro_gains=baro_gains(BARO_TIME_CONSTANT_S, si.lat_rad, si.alt_m),
+        route_end_stop=jnp.asarray(sc.simulation.route_end == "stop"),
     )
     init = SimInit(ac0, nav0, u0, sc.imu_spec(), mean, std, sc.baro_spec())
     return SimSetup(config, strongly_typed(params), strongly_typed(init))
