@@ -79,6 +79,8 @@ def _candidates(path: str, value, hint) -> list:
         return [m for m in S.GPS_MODES if m != value]
     if leaf == "start":
         return [m for m in S.INITIAL_STARTS if m != value]
+    if leaf == "route_end":
+        return [m for m in S.ROUTE_ENDS if m != value]
     if path == "terrain.name":
         return [n for n in S.TERRAIN_CHOICES if n != value]
     if isinstance(value, bool):
