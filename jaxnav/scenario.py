@@ -23,6 +23,11 @@ section                contents                                               th
                        subsystems on/off, workspace output and decimation     §5.2.3–5.2.4
 ``montecarlo``         number of draws, seed, chunk size, decimation          App. B §4.2 (batchsim)
 ``gps``                (optional) GPS or DGPS receiver                        App. B §6.2, §7.4
+``wind``               (optional) steady wind: profile table by altitude,     MIL-F-8785C §3.7
+                       near-ground speed and direction with a uniform, log
+                       or power law, a 1 − cos gust (:class:`WindConfig`)
+``turbulence``         (optional) continuous Dryden or von Kármán             MIL-F-8785C §3.7
+                       turbulence by severity or W20 (:class:`TurbulenceConfig`)
 =====================  =====================================================  ======================
 
 It is plain Python (frozen dataclasses, never traced): the edge of jaxnav.
@@ -119,6 +124,12 @@ __all__ = [
     "SimulationConfig",
     "MonteCarloConfig",
     "GpsConfig",
+    "WindLayer",
+    "WindConfig",
+    "TurbulenceConfig",
+    "WIND_LAWS",
+    "TURBULENCE_MODELS",
+    "TURBULENCE_SEVERITIES",
     "InitialStateSI",
     "InsInitialErrorSpec",
     "SOLVERS",
@@ -142,6 +153,14 @@ SOLVERS = ("rk4", "rk45", "abm4", "abmvar")
 TERRAIN_CHOICES = ("jacksboro", "vancouver", "flat")
 #: Receiver kinds accepted in ``gps.mode`` (thesis App. B §7.4).
 GPS_MODES = ("gps", "dgps")
+#: Near-ground wind laws accepted in ``wind.law`` (:class:`WindConfig`).
+WIND_LAWS = ("uniform", "log", "power")
+#: Turbulence models accepted in ``turbulence.model``.
+TURBULENCE_MODELS = ("dryden", "von_karman")
+#: Turbulence severities accepted in ``turbulence.severity``.
+TURBULENCE_SEVERITIES = ("light", "moderate", "severe")
+_FT_M = 0.3048
+_REF_HEIGHT_20FT_M = 20.0 * _FT_M
 #: Aerodynamic workspace-output variables (thesis §5.2.4, left column).
 AERO_OUTPUTS = (
     "alpha", "beta", "load_factor_x", "load_factor_y", "load_factor_z", "u", "v", "w",
@@ -222,7 +241,11 @@ class InitialState:
         vel_body_mps: (U, V, W) velocity relative to the earth in body axes
             [m/s]; its magnitude, the airspeed in still air, must lie in
             60…450 m/s. With ``start = "trim"`` only U (the airspeed) may be
-            non-zero.
+            non-zero. In a ``[wind]`` the trim is air-relative: U is the
+            airspeed and the velocity over the ground is the trim's air
+            velocity plus the wind at the start; with ``"given"`` (U, V, W)
+            stays the velocity over the ground and the trim of the controls
+            is at the airspeed |v_B − C_lb w_NED|.
         yaw_deg: Euler yaw ψ [deg], −180…360.
         pitch_deg: Euler pitch θ [deg], −90…90, or ``None`` (not given: 0
             with ``start = "given"``).
@@ -557,6 +580,100 @@ class GpsConfig:
     rate_hz: float = 1.0
 
 
+@dataclass(frozen=True)
+class WindLayer:
+    """One level of the steady-wind profile table (air-mass velocity, positive where the air moves to).
+
+    Attributes:
+        alt_m: altitude above the ellipsoid [m], −400…20000; the levels must increase.
+        north_mps, east_mps: horizontal wind components [m/s], each within ±100.
+        down_mps: vertical wind component [m/s] (positive down), within ±30.
+    """
+
+    alt_m: float
+    north_mps: float = 0.0
+    east_mps: float = 0.0
+    down_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """A steady wind and a 1 − cos gust (MIL-F-8785C §3.7); absent section: still air.
+
+    The wind at the aircraft is the sum (:func:`jaxnav.sim.steady_wind_ned`):
+
+        w_NED = profile(h) + u(h_agl) (−cos ψ_w, −sin ψ_w, 0) + gust(x)
+
+    profile(h) the table ``profile`` interpolated linearly in altitude (ends
+    held; none: 0); u(h_agl) the near-ground speed by ``law`` from
+    ``speed_mps`` at ``ref_height_m`` above the terrain: ``"uniform"``
+    u = speed_mps at every height, ``"log"`` u = speed_mps ·
+    ln(h_agl/z0)/ln(h_ref/z0) (the MIL-F-8785C mean-wind profile, stated for
+    3 ft < h < 1000 ft, W20 at 20 ft), ``"power"`` u = speed_mps ·
+    (h_agl/h_ref)^α; ψ_w = ``from_deg`` the direction it blows from; gust(x)
+    = (V_m/2)(1 − cos(π x/d_m)) per NED axis (V_m beyond d_m), x the distance
+    flown through the air since ``gust_start_s``.
+
+    Attributes:
+        speed_mps: near-ground wind speed at the reference height [m/s], 0…100.
+        from_deg: direction the wind blows from, clockwise from north [deg], 0…360.
+        law: one of :data:`WIND_LAWS`.
+        ref_height_m: height above the terrain of ``speed_mps`` [m], (0, 1000]
+            (the log and power laws); default 20 ft = 6.096 m (W20).
+        roughness_m: surface roughness z0 of the log law [m], (0, 6.096) and below
+            ``ref_height_m``; only with ``law = "log"`` (absent: 0.15 ft =
+            0.04572 m, Category C flight phases).
+        power_exponent: exponent α of the power law, 0…1; only with
+            ``law = "power"`` (absent: 1/7).
+        profile: tuple of :class:`WindLayer` (``[[wind.profile]]``), altitudes
+            increasing; empty: no table.
+        gust_amplitude_mps: gust amplitude V_m (north, east, down) [m/s], each within ±50.
+        gust_length_m: gust length d_m [m], (0, 1e5].
+        gust_start_s: time the aircraft enters the gust [s], 0…1e6.
+    """
+
+    speed_mps: float = 0.0
+    from_deg: float = 0.0
+    law: str = "uniform"
+    ref_height_m: float = _REF_HEIGHT_20FT_M
+    roughness_m: float | None = None
+    power_exponent: float | None = None
+    profile: tuple[WindLayer, ...] = ()
+    gust_amplitude_mps: Vec3 = (0.0, 0.0, 0.0)
+    gust_length_m: float = 100.0
+    gust_start_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class TurbulenceConfig:
+    """Continuous turbulence (MIL-F-8785C §3.7, :mod:`jaxnav.aircraft.wind`); absent section: none.
+
+    Intensities and scale lengths follow the altitude (low altitude from
+    W20, medium/high altitude from the probability-of-exceedance chart of
+    the severity). The aircraft flies through a frozen field; the shaping
+    filters are driven by the counter-based noise of the draw's turbulence
+    stream (``docs/architecture.md``, "Random streams").
+
+    Attributes:
+        model: one of :data:`TURBULENCE_MODELS`.
+        severity: one of :data:`TURBULENCE_SEVERITIES` (W20 = 15 / 30 / 45 kt,
+            exceedance 1e-2 / 1e-3 / 1e-5).
+        W20_mps: wind speed at 20 ft [m/s], 0…100, replacing the severity's
+            (low-altitude intensity σ_w = 0.1 W20); absent: the severity's.
+        pade_order: order m of the von Kármán [m/m+1] Padé filters, 1…6
+            (Campbell's is 2; the Dryden filters are exact and ignore it).
+        seed: absent: each Monte Carlo draw i flies its own turbulence, from
+            (``montecarlo.seed``, i); given (0…2³¹−1): every draw flies the
+            same turbulence, that of this seed (so the draws can share one truth).
+    """
+
+    model: str = "dryden"
+    severity: str = "moderate"
+    W20_mps: float | None = None
+    pade_order: int = 2
+    seed: int | None = None
+
+
 class InitialStateSI(NamedTuple):
     """The initial state in SI units and radians (from :meth:`Scenario.initial_state_si`).
 
@@ -617,6 +734,8 @@ class Scenario:
         simulation: :class:`SimulationConfig`.
         montecarlo: :class:`MonteCarloConfig`.
         gps: :class:`GpsConfig` or ``None`` (no receiver).
+        wind: :class:`WindConfig` or ``None`` (still air).
+        turbulence: :class:`TurbulenceConfig` or ``None`` (no turbulence).
     """
 
     name: str
@@ -631,6 +750,8 @@ class Scenario:
     simulation: SimulationConfig = SimulationConfig()
     montecarlo: MonteCarloConfig = MonteCarloConfig()
     gps: GpsConfig | None = None
+    wind: WindConfig | None = None
+    turbulence: TurbulenceConfig | None = None
 
     # --- conversions to SI pytrees and objects -------------------------------------
 
@@ -1321,6 +1442,57 @@ _MONTECARLO = _table(MonteCarloConfig, {
 _GPS = _optional(_table(GpsConfig, {"mode": _choice(GPS_MODES), "rate_hz": _number(0.0, 100.0, "Hz", lo_open=True)}))
 
 
+_WIND_LAYER = _table(WindLayer, {
+    "alt_m": _ALT,
+    "north_mps": _number(-100.0, 100.0, "m/s"),
+    "east_mps": _number(-100.0, 100.0, "m/s"),
+    "down_mps": _number(-30.0, 30.0, "m/s"),
+})
+
+
+def _check_wind(w: WindConfig):
+    out = []
+    if w.roughness_m is not None:
+        if w.law != "log":
+            out.append(("roughness_m", f"got {w.roughness_m!r} with law = {w.law!r}; allowed: only with law = 'log'"))
+        elif not w.roughness_m < min(w.ref_height_m, _REF_HEIGHT_20FT_M):
+            out.append(("roughness_m", f"got {w.roughness_m!r} m with ref_height_m = {w.ref_height_m!r} m; allowed: "
+                                       f"a number below ref_height_m and below {_REF_HEIGHT_20FT_M:g} m"))
+    elif w.law == "log" and not 0.15 * _FT_M < w.ref_height_m:
+        out.append(("ref_height_m", f"got {w.ref_height_m!r} m with the default roughness 0.04572 m; allowed: a "
+                                    "height above the roughness"))
+    if w.power_exponent is not None and w.law != "power":
+        out.append(("power_exponent", f"got {w.power_exponent!r} with law = {w.law!r}; allowed: only with "
+                                      "law = 'power'"))
+    for k in range(1, len(w.profile)):
+        if not w.profile[k].alt_m > w.profile[k - 1].alt_m:
+            out.append((f"profile[{k}].alt_m", f"got {w.profile[k].alt_m!r} after {w.profile[k - 1].alt_m!r}; "
+                                               "allowed: altitudes that increase strictly"))
+    return out
+
+
+_WIND = _optional(_table(WindConfig, {
+    "speed_mps": _number(0.0, 100.0, "m/s"),
+    "from_deg": _number(0.0, 360.0, "deg"),
+    "law": _choice(WIND_LAWS),
+    "ref_height_m": _number(0.0, 1000.0, "m", lo_open=True),
+    "roughness_m": _optional(_number(0.0, _REF_HEIGHT_20FT_M, "m", lo_open=True)),
+    "power_exponent": _optional(_number(0.0, 1.0)),
+    "profile": _table_list(_WIND_LAYER, 0, 1000),
+    "gust_amplitude_mps": _vec3(-50.0, 50.0, "m/s"),
+    "gust_length_m": _number(0.0, 1e5, "m", lo_open=True),
+    "gust_start_s": _number(0.0, 1e6, "s"),
+}, check=_check_wind))
+
+_TURBULENCE = _optional(_table(TurbulenceConfig, {
+    "model": _choice(TURBULENCE_MODELS),
+    "severity": _choice(TURBULENCE_SEVERITIES),
+    "W20_mps": _optional(_number(0.0, 100.0, "m/s")),
+    "pade_order": _integer(1, 6),
+    "seed": _optional(_integer(0, 2**31 - 1)),
+}))
+
+
 def _check_scenario(s: Scenario):
     """Cross-section checks: the GPS rate must divide the major-step rate (one fix every m steps)."""
     if s.gps is None:
@@ -1377,6 +1549,8 @@ _SCENARIO = _table(Scenario, {
     "simulation": _SIMULATION,
     "montecarlo": _MONTECARLO,
     "gps": _GPS,
+    "wind": _WIND,
+    "turbulence": _TURBULENCE,
 }, check=_check_scenario, finish=_finish_scenario)
 
 

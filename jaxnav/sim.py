@@ -43,11 +43,30 @@ One major step of length T (:func:`sim_step`):
    (its state no longer changes), so fixed-length scans and ``vmap`` over
    many draws stay valid.
 
+Wind and turbulence (off by default: ``SimConfig.wind``, ``SimConfig.turbulence``).
+The aircraft state's body velocity stays earth-relative (the rigid body,
+the true INS, the supervisor and every sensor see the inertial motion);
+only the aerodynamics see the air (:func:`jaxnav.aircraft.f16_forces_moments`):
+v_air = v_b − (C_lb w_NED + v_g,b), ω_aero = ω_b − ω_g. The air is *held
+over the major step*, like the controls: at t_k, from the state at t_k,
+
+    w_NED = profile(h) + horizontal_wind_ned(u(h_agl), ψ_w) + gust_NED(x_k)
+    (v_g,b, ω_g) = C(h_agl) x_turb,k             (body axes)
+
+(:func:`air_motion`; u(h_agl) the uniform, log or power law of
+``SimConfig.wind_law``, x_k the distance flown through the air since the
+gust start), and within the step the held w_NED is rotated into body axes
+with the current C_bl. After the step the turbulence filter advances once,
+x_turb,k+1 = Φ x_turb,k + S z_k (:func:`jaxnav.aircraft.wind.discretize_turbulence`
+at the airspeed relative to w_NED and the height above the terrain at t_k),
+z_k the counter sample k of the draw's turbulence key. With both flags off
+none of this is in the program.
+
 Randomness is counter-based (``docs/architecture.md``, "Random streams"):
 draw i's keys are :func:`jaxnav.streams.fan_out` of (master, i) — the IMU
 error constants, the IMU noise (sample k is that of major step k), the
-initial INS error and the barometer, each on its named stream. So draw i's
-result does not depend on the batch it runs in.
+initial INS error, the barometer and the turbulence, each on its named
+stream. So draw i's result does not depend on the batch it runs in.
 
 The initial condition is the scenario's
 (:func:`jaxnav.studies.setup.closed_loop_setup`, :func:`jaxnav.studies.setup.initial_condition`): with ``initial.start = "given"`` its position,
@@ -72,6 +91,7 @@ import jax.numpy as jnp
 from jaxnav import control, guidance, streams
 from jaxnav.math import earth, rotations, terrain
 from jaxnav.aircraft import F16Config, F16Controls, F16Params, F16State, f16_derivative, f16_outputs
+from jaxnav.aircraft import wind as _wind
 from jaxnav.math.integrate import RK4
 from jaxnav.nav import baro, error_model, imu
 from jaxnav.nav.sensors import ideal_imu_from_body_motion
@@ -108,6 +128,13 @@ __all__ = [
     "SimState",
     "SimLog",
     "RunResult",
+    "WIND_LAWS",
+    "WindParams",
+    "AtmosphereState",
+    "AirMotion",
+    "steady_wind_ned",
+    "air_motion",
+    "turbulence_key",
     "LOG_UNITS",
     "ideal_held_sample",
     "strongly_typed",
@@ -215,6 +242,16 @@ class SimConfig:
             h̃_k = baro_measure(h_true(t_k)) held over the step; off, it is
             pure inertial.
         f16: static :class:`jaxnav.aircraft.F16Config`.
+        wind: fly in the steady wind of ``SimParams.wind`` (profile table,
+            near-ground law, 1 − cos gust; module docstring).
+        wind_law: how the near-ground wind speed varies with the height above
+            the terrain, one of :data:`WIND_LAWS` (used with ``wind``).
+        turbulence: None (off) or the continuous turbulence model,
+            ``"dryden"`` or ``"von_karman"`` (numbers in ``SimParams.turbulence``).
+        turbulence_pade_order: the von Kármán Padé order m (1 … 6; shapes the filters).
+        turbulence_per_draw: True: draw i flies the turbulence of its own key
+            ``fan_out(master, i).turbulence``; False: every draw flies that of
+            ``draw_turbulence_key(key(SimParams.turbulence_seed), 0)``.
     """
 
     solver: Any = RK4()
@@ -226,6 +263,11 @@ class SimConfig:
     fly_on_estimated_nav: bool = False
     baro_aiding: bool = False
     f16: F16Config = F16Config()
+    wind: bool = False
+    wind_law: str = "uniform"
+    turbulence: str | None = None
+    turbulence_pade_order: int = 2
+    turbulence_per_draw: bool = True
 
     def __post_init__(self):
         for name in ("solver",):
@@ -234,7 +276,8 @@ class SimConfig:
                 raise ValueError(f"SimConfig.solver must be a jaxnav.math.integrate solver (init/step/reset), got {s!r}")
         if not (isinstance(self.dt_s, (int, float)) and 0.0 < float(self.dt_s) <= 0.1):
             raise ValueError(f"SimConfig.dt_s must be a number in (0, 0.1] s, got {self.dt_s!r}")
-        for name in ("true_ins", "supervisor", "external_ins", "ground_detection", "fly_on_estimated_nav", "baro_aiding"):
+        for name in ("true_ins", "supervisor", "external_ins", "ground_detection", "fly_on_estimated_nav", "baro_aiding",
+                     "wind", "turbulence_per_draw"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"SimConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if not self.true_ins:
@@ -245,6 +288,46 @@ class SimConfig:
             raise ValueError("SimConfig.fly_on_estimated_nav=True needs external_ins=True")
         if self.baro_aiding and not self.external_ins:
             raise ValueError("SimConfig.baro_aiding=True needs external_ins=True")
+        if self.wind_law not in WIND_LAWS:
+            raise ValueError(f"SimConfig.wind_law: {self.wind_law!r} is not allowed; it must be one of "
+                             f"{', '.join(map(repr, WIND_LAWS))}")
+        if self.turbulence is not None and self.turbulence not in _wind.MODELS:
+            raise ValueError(f"SimConfig.turbulence: {self.turbulence!r} is not allowed; it must be None, "
+                             f"{', '.join(map(repr, _wind.MODELS))}")
+        m = self.turbulence_pade_order
+        if isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= 6:
+            raise ValueError(f"SimConfig.turbulence_pade_order: {m!r} is not allowed; it must be an integer in 1 … 6")
+
+
+#: Near-ground wind laws of ``SimConfig.wind_law``: u(h_agl) = u_ref (uniform), the MIL-F-8785C log law, the power law.
+WIND_LAWS = ("uniform", "log", "power")
+
+
+class WindParams(NamedTuple):
+    """Numbers of the steady wind and the 1 − cos gust (traced leaves; :func:`steady_wind_ned`).
+
+    Attributes:
+        profile: :class:`jaxnav.aircraft.wind.WindProfile`, NED air-mass velocity by
+            altitude above the ellipsoid (linear, ends held); zeros for none.
+        ref_speed_mps: () near-ground wind speed u_ref at ``ref_height_m`` [m/s].
+        from_rad: () direction the near-ground wind blows from, clockwise from north [rad].
+        ref_height_m: () reference height above the terrain of u_ref [m] (log and power laws).
+        roughness_m: () surface roughness z0 of the log law [m].
+        power_exponent: () exponent α of the power law.
+        gust_amplitude_ned_mps: (3,) amplitude V_m of the 1 − cos gust, NED [m/s].
+        gust_length_m: () gust length d_m [m] (> 0).
+        gust_start_s: () time the aircraft enters the gust [s].
+    """
+
+    profile: _wind.WindProfile
+    ref_speed_mps: jax.Array
+    from_rad: jax.Array
+    ref_height_m: jax.Array
+    roughness_m: jax.Array
+    power_exponent: jax.Array
+    gust_amplitude_ned_mps: jax.Array
+    gust_length_m: jax.Array
+    gust_start_s: jax.Array
 
 
 class SimParams(NamedTuple):
@@ -263,6 +346,11 @@ class SimParams(NamedTuple):
             checks of the dynamics.
         baro_gains: :class:`jaxnav.nav.strapdown.BaroGains` of the external
             INS' baro-inertial loop (used with ``SimConfig.baro_aiding``).
+        wind: :class:`WindParams` (used with ``SimConfig.wind``).
+        turbulence: :class:`jaxnav.aircraft.wind.TurbulenceParams` (used with
+            ``SimConfig.turbulence``; its filter shapes must be the model's).
+        turbulence_seed: () int32 seed of the turbulence every draw flies when
+            ``SimConfig.turbulence_per_draw`` is False.
     """
 
     aircraft: F16Params
@@ -274,6 +362,9 @@ class SimParams(NamedTuple):
     envelope: EnvelopeLimits
     open_loop: jax.Array
     baro_gains: BaroGains = None
+    wind: WindParams = None
+    turbulence: _wind.TurbulenceParams = None
+    turbulence_seed: jax.Array = None
 
 
 class SimInit(NamedTuple):
@@ -319,12 +410,42 @@ class StepInputs(NamedTuple):
         baro_errors: :class:`jaxnav.nav.baro.BaroErrors` drawn for this
             trajectory (None without a ``SimInit.baro_spec``).
         baro_key: the trajectory's barometer noise key (:class:`jaxnav.streams.NoiseKeys`).
+        turbulence_key: the trajectory's turbulence noise keys
+            (:class:`jaxnav.streams.NoiseKeys` of :func:`turbulence_key`; None without turbulence).
     """
 
     imu_errors: imu.ImuErrors
     noise_key: jax.Array
     baro_errors: baro.BaroErrors = None
     baro_key: jax.Array = None
+    turbulence_key: jax.Array = None
+
+
+class AtmosphereState(NamedTuple):
+    """The air's state of one trajectory at t_k (with ``SimConfig.wind`` or ``turbulence``).
+
+    Attributes:
+        gust_distance_m: () distance flown through the air since the gust start,
+            x_{k+1} = x_k + V_k · clip(t_k + T − t_start, 0, T) [m] (None without wind).
+        turbulence: :class:`jaxnav.aircraft.wind.TurbulenceState` (None without turbulence).
+    """
+
+    gust_distance_m: jax.Array = None
+    turbulence: _wind.TurbulenceState = None
+
+
+class AirMotion(NamedTuple):
+    """The air at the aircraft, held over a major step (:func:`air_motion`).
+
+    Attributes:
+        wind_ned_mps: (3,) steady wind plus 1 − cos gust, NED [m/s].
+        gust_vel_b_mps: (3,) turbulence velocity (u_g, v_g, w_g) in body axes [m/s].
+        gust_rates_b_radps: (3,) turbulence rates (p_g, q_g, r_g) [rad/s].
+    """
+
+    wind_ned_mps: jax.Array
+    gust_vel_b_mps: jax.Array
+    gust_rates_b_radps: jax.Array
 
 
 class SimState(NamedTuple):
@@ -346,6 +467,7 @@ class SimState(NamedTuple):
         health: :class:`Health`.
         baro_loop: :class:`jaxnav.nav.strapdown.BaroLoopState` of the
             external INS' vertical channel (zero without ``baro_aiding``).
+        atmosphere: :class:`AtmosphereState` (None with wind and turbulence off).
     """
 
     aircraft: F16State
@@ -361,6 +483,7 @@ class SimState(NamedTuple):
     k: jax.Array
     health: Health
     baro_loop: BaroLoopState
+    atmosphere: AtmosphereState = None
 
 
 class SimLog(NamedTuple):
@@ -452,32 +575,202 @@ def _gravity_b(nav: NavState) -> jax.Array:
     return nav.C_bl.T @ earth.gravity_ned_mps2(nav.lat_rad, nav.alt_m)
 
 
-def _aircraft_motion(ac: F16State, nav: NavState, controls: F16Controls, params: SimParams, config: SimConfig):
-    d_ac = f16_derivative(ac, controls, _gravity_b(nav), nav.alt_m, params.aircraft, config.f16)
+def _to_body(C_bl, v_ned):
+    """C_lb v = C_blᵀ v, summed in a fixed order element by element (the same bits at any batch size)."""
+    return C_bl[0, :] * v_ned[0] + C_bl[1, :] * v_ned[1] + C_bl[2, :] * v_ned[2]
+
+
+def _aero_wind(air: AirMotion | None, C_bl) -> dict:
+    """The wind arguments of the F-16 kernels: w_b = C_lb w_NED + v_g,b and ω_g (none when ``air`` is None)."""
+    if air is None:
+        return {}
+    return dict(wind_b_mps=_to_body(C_bl, air.wind_ned_mps) + air.gust_vel_b_mps,
+                gust_rates_b_radps=air.gust_rates_b_radps)
+
+
+def _aircraft_motion(ac: F16State, nav: NavState, controls: F16Controls, params: SimParams, config: SimConfig,
+                     air: AirMotion | None = None):
+    d_ac = f16_derivative(ac, controls, _gravity_b(nav), nav.alt_m, params.aircraft, config.f16,
+                          **_aero_wind(air, nav.C_bl))
     f_b, w_ib = ideal_imu_from_body_motion(nav, ac.vel_b_mps, d_ac.vel_b_mps, ac.omega_b_radps)
     return d_ac, f_b, w_ib
 
 
 def _field(t, y, args):
-    """Joint derivative of (aircraft, true INS, supervisor); controls held in ``args``."""
+    """Joint derivative of (aircraft, true INS, supervisor); controls (and the air) held in ``args``."""
     del t
     ac, tn, sup = y
-    controls, params, config = args
-    d_ac, f_b, w_ib = _aircraft_motion(ac, tn, controls, params, config)
+    controls, params, config, air = args
+    d_ac, f_b, w_ib = _aircraft_motion(ac, tn, controls, params, config, air)
     d_tn = strapdown_derivative(tn, f_b, w_ib)
     d_sup = None if sup is None else supervisor_derivative(sup, ac.vel_b_mps, ac.omega_b_radps)
     return (d_ac, d_tn, d_sup)
 
 
 class _Field:
-    """Hashable wrapper so the static config rides along outside the traced args."""
+    """Hashable wrapper so the static config rides along outside the traced args.
+
+    The args are (controls, params) or, with wind or turbulence, (controls, params, :class:`AirMotion`).
+    """
 
     def __init__(self, config: SimConfig):
         self.config = config
 
     def __call__(self, t, y, args):
-        controls, params = args
-        return _field(t, y, (controls, params, self.config))
+        controls, params = args[0], args[1]
+        air = args[2] if len(args) > 2 else None
+        return _field(t, y, (controls, params, self.config, air))
+
+
+def _field_args(controls, params, air):
+    return (controls, params) if air is None else (controls, params, air)
+
+
+# ---------------------------------------------------------------------------
+# The air: steady wind, gust, turbulence
+# ---------------------------------------------------------------------------
+
+
+def steady_wind_ned(wind: WindParams, alt_m, height_agl_m, law: str = "uniform", gust_distance_m=0.0) -> jax.Array:
+    """Steady wind plus 1 − cos gust at the aircraft, NED [m/s].
+
+        w = profile(h) + horizontal_wind_ned(u(h_agl), ψ_w) + gust(x)
+
+    * profile(h): the table of ``wind.profile`` at the altitude h, linear, ends
+      held (:func:`jaxnav.aircraft.wind.profile_wind_ned`);
+    * u(h_agl), by ``law``: ``"uniform"`` u = u_ref; ``"log"`` u = u_ref
+      ln(h_agl/z0)/ln(h_ref/z0) (MIL-F-8785C §3.7, with h_ref = 20 ft the
+      specification's W20 form, :func:`jaxnav.aircraft.wind.log_wind_speed_mps`;
+      0 below z0); ``"power"`` u = u_ref (h_agl/h_ref)^α
+      (:func:`jaxnav.aircraft.wind.power_law_wind_speed_mps`; 0 below the ground);
+      ψ_w the direction it blows from (:func:`jaxnav.aircraft.wind.horizontal_wind_ned`);
+    * gust(x) = (V_m/2)(1 − cos(π x/d_m)) per NED axis, x the distance flown
+      into it (:func:`jaxnav.aircraft.wind.one_minus_cosine_gust_mps`).
+
+    Args:
+        wind: :class:`WindParams`.
+        alt_m: () altitude above the ellipsoid [m].
+        height_agl_m: () height above the terrain [m].
+        law: one of :data:`WIND_LAWS` (static).
+        gust_distance_m: () distance flown into the gust [m].
+
+    Returns:
+        (3,) NED wind [m/s].
+    """
+    if law == "uniform":
+        speed = _f(wind.ref_speed_mps)
+    elif law == "log":
+        ratio = (_wind.log_wind_speed_mps(height_agl_m, 1.0, wind.roughness_m)
+                 / _wind.log_wind_speed_mps(wind.ref_height_m, 1.0, wind.roughness_m))
+        speed = wind.ref_speed_mps * ratio
+    elif law == "power":
+        speed = _wind.power_law_wind_speed_mps(height_agl_m, wind.ref_speed_mps, wind.ref_height_m, wind.power_exponent)
+    else:
+        raise ValueError(f"steady_wind_ned: law {law!r} is not allowed; it must be one of {', '.join(map(repr, WIND_LAWS))}")
+    w = _wind.profile_wind_ned(alt_m, wind.profile) + _wind.horizontal_wind_ned(speed, wind.from_rad)
+    return w + _wind.one_minus_cosine_gust_mps(gust_distance_m, wind.gust_amplitude_ned_mps, wind.gust_length_m)
+
+
+def air_motion(nav: NavState, atmosphere: AtmosphereState | None, height_agl_m, params: SimParams,
+               config: SimConfig) -> AirMotion | None:
+    """The air at the aircraft at t_k from the state at t_k (None with wind and turbulence off).
+
+    w_NED = :func:`steady_wind_ned` (with ``SimConfig.wind``, else 0);
+    (v_g,b, ω_g) = C(h_agl) x_turb (:func:`jaxnav.aircraft.wind.turbulence_output_at`,
+    with ``SimConfig.turbulence``, else 0), the turbulence axes taken as the
+    body axes (MIL-F-8785C §3.7 applies the components along the body axes
+    away from the ground; near it, the u axis along the mean wind is the
+    flight path to small α, β and heading-to-wind angles).
+
+    Args:
+        nav: true :class:`NavState` (altitude).
+        atmosphere: :class:`AtmosphereState`.
+        height_agl_m: () height above the terrain [m].
+        params: :class:`SimParams`.
+        config: static :class:`SimConfig`.
+
+    Returns:
+        :class:`AirMotion` or None.
+    """
+    if not config.wind and config.turbulence is None:
+        return None
+    zero3 = jnp.zeros(3, _F)
+    if config.wind:
+        w = steady_wind_ned(params.wind, nav.alt_m, height_agl_m, config.wind_law, atmosphere.gust_distance_m)
+    else:
+        w = zero3
+    if config.turbulence is not None:
+        vel, rate = _wind.turbulence_output_at(atmosphere.turbulence, height_agl_m, params.turbulence)
+    else:
+        vel, rate = zero3, zero3
+    return AirMotion(w, vel, rate)
+
+
+def _advance_atmosphere(atm: AtmosphereState | None, ac: F16State, nav: NavState, air: AirMotion | None, height_agl_m,
+                        k, inputs: StepInputs, params: SimParams, config: SimConfig) -> AtmosphereState | None:
+    """The air's state at t_k + T: gust distance x += V T (inside the gust), x_turb ← Φ x_turb + S z_k.
+
+    V = |v_b − C_lb w_NED| at t_k, the airspeed relative to the steady wind (the
+    frozen turbulence field moves with it); the filters are discretised
+    exactly over the distance V T (:func:`jaxnav.aircraft.wind.discretize_turbulence`)
+    at the height above the terrain at t_k, z_k the counter sample k of the
+    draw's turbulence key.
+    """
+    if atm is None:
+        return None
+    T = _f(config.dt_s)
+    v_rel = ac.vel_b_mps - _to_body(nav.C_bl, air.wind_ned_mps)
+    speed = jnp.sqrt(v_rel[0] * v_rel[0] + v_rel[1] * v_rel[1] + v_rel[2] * v_rel[2])
+    gust_x = atm.gust_distance_m
+    if config.wind:
+        t0 = k.astype(_F) * T
+        gust_x = gust_x + speed * jnp.clip(t0 + T - params.wind.gust_start_s, 0.0, T)
+    turb = atm.turbulence
+    if config.turbulence is not None:
+        filters = _wind.discretize_turbulence(speed, height_agl_m, params.turbulence, T)
+        turb = _wind.turbulence_advance(turb, inputs.turbulence_key, k, filters)
+    return AtmosphereState(gust_x, turb)
+
+
+def turbulence_key(config: SimConfig, params: SimParams, key, draw_index=0):
+    """The turbulence noise keys of draw i (None without ``SimConfig.turbulence``).
+
+    Per draw (``turbulence_per_draw``): fan_out(master, i).turbulence =
+    :func:`jaxnav.aircraft.wind.draw_turbulence_key` (master, i); otherwise
+    draw_turbulence_key(key(``params.turbulence_seed``), 0) for every draw.
+    Returned as :func:`jaxnav.aircraft.wind.turbulence_noise_keys`.
+    """
+    if config.turbulence is None:
+        return None
+    if config.turbulence_per_draw:
+        k = streams.fan_out(key, draw_index).turbulence
+    else:
+        if params.turbulence_seed is None:
+            raise ValueError("SimConfig.turbulence_per_draw=False needs SimParams.turbulence_seed")
+        k = _wind.draw_turbulence_key(jax.random.key(params.turbulence_seed), 0)
+    return _wind.turbulence_noise_keys(k)
+
+
+def _with_turbulence_key(inputs: StepInputs, config: SimConfig, params: SimParams, key, draw_index) -> StepInputs:
+    if config.turbulence is None:
+        return inputs
+    return inputs._replace(turbulence_key=turbulence_key(config, params, key, draw_index))
+
+
+def _check_air(params: SimParams, config: SimConfig) -> None:
+    if config.wind and params.wind is None:
+        raise ValueError("SimConfig.wind=True needs SimParams.wind (a jaxnav.sim.WindParams)")
+    if config.turbulence is None:
+        return
+    tp = params.turbulence
+    if not isinstance(tp, _wind.TurbulenceParams):
+        raise ValueError(f"SimConfig.turbulence={config.turbulence!r} needs SimParams.turbulence "
+                         "(jaxnav.aircraft.wind.turbulence_params)")
+    n_den = 2 if config.turbulence == "dryden" else config.turbulence_pade_order + 2
+    if tp.long_den.shape != (n_den,):
+        raise ValueError(f"SimParams.turbulence: filters of shape {tp.long_den.shape} are not those of "
+                         f"SimConfig.turbulence={config.turbulence!r}, pade_order={config.turbulence_pade_order} "
+                         f"(long_den must have shape ({n_den},))")
 
 
 def _ext_field(t, y, args):
@@ -635,13 +928,21 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
         params: :class:`SimParams`.
         config: static :class:`SimConfig`.
 
+    With wind or turbulence (:class:`AtmosphereState`): the gust distance starts
+    at 0 and the turbulence filters at a draw from their stationary distribution
+    at the initial height above the terrain
+    (:func:`jaxnav.aircraft.wind.init_turbulence_state`, counter sample 0 of the
+    draw's TURB_NOISE_INIT stream).
+
     Returns:
         :class:`SimState`.
     """
     nav0 = init.nav
     sup0 = supervisor_from_nav(nav0)
     y0 = (init.aircraft, nav0, sup0 if config.supervisor else None)
-    solver_state = config.solver.init(_Field(config), _f(0.0), y0, (init.controls, params))
+    atm0 = _init_atmosphere(nav0, inputs, params, config)
+    air0 = None if atm0 is None else air_motion(nav0, atm0, _height_agl(nav0, params), params, config)
+    solver_state = config.solver.init(_Field(config), _f(0.0), y0, _field_args(init.controls, params, air0))
     imu_noise, ext_solver_state, loop0 = _init_sensors(inputs, ext_nav0, params, config)
     health = Health(
         crashed=jnp.zeros((), bool),
@@ -667,7 +968,26 @@ def init_sim_state(init: SimInit, inputs: StepInputs, ext_nav0: NavState, params
         k=jnp.zeros((), jnp.int32),
         health=health,
         baro_loop=loop0,
+        atmosphere=atm0,
     )
+
+
+def _height_agl(nav: NavState, params: SimParams) -> jax.Array:
+    """Height above the terrain h − h_terrain(l, L) [m]."""
+    return nav.alt_m - terrain.height_m(params.terrain, nav.lat_rad, nav.lon_rad)
+
+
+def _init_atmosphere(nav0: NavState, inputs: StepInputs, params: SimParams, config: SimConfig):
+    if not config.wind and config.turbulence is None:
+        return None
+    _check_air(params, config)
+    gust0 = _f(0.0) if config.wind else None
+    turb0 = None
+    if config.turbulence is not None:
+        if inputs.turbulence_key is None:
+            raise ValueError("SimConfig.turbulence needs StepInputs.turbulence_key (jaxnav.sim.turbulence_key)")
+        turb0 = _wind.init_turbulence_state(inputs.turbulence_key, _height_agl(nav0, params), params.turbulence)
+    return AtmosphereState(gust0, turb0)
 
 
 # ---------------------------------------------------------------------------
@@ -792,8 +1112,13 @@ def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimCon
     ac, tn = state.aircraft, state.true_nav
     held = state.controls
 
+    # the air at t_k, held over the step (None with wind and turbulence off)
+    atm = state.atmosphere
+    agl0 = None if atm is None else _height_agl(tn, params)
+    air0 = None if atm is None else air_motion(tn, atm, agl0, params, config)
+
     # 1. discrete updates
-    out = f16_outputs(ac, held, _gravity_b(tn), tn.alt_m, params.aircraft, config.f16)
+    out = f16_outputs(ac, held, _gravity_b(tn), tn.alt_m, params.aircraft, config.f16, **_aero_wind(air0, tn.C_bl))
     nav_used = state.ext_nav if config.fly_on_estimated_nav else tn
     grid = params.terrain
 
@@ -811,12 +1136,13 @@ def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimCon
     # 2. continuous integration of the truth (aircraft, true INS, supervisor)
     field = _Field(config)
     y0 = (ac, tn, state.supervisor if config.supervisor else None)
-    args = (u, params)
+    args = _field_args(u, params, air0)
     sstate = config.solver.reset(field, t0, y0, args, state.solver_state)
     y1, sstate = config.solver.step(field, t0, t0 + T, y0, args, sstate)
     ac1, tn1, sup1 = y1
     tn1 = renormalize(tn1)
     sup1 = state.supervisor if sup1 is None else renormalize_supervisor(sup1)
+    atm1 = _advance_atmosphere(atm, ac, tn, air0, agl0, state.k, inputs, params, config)
 
     # 3. sensors and external INS over the same step
     if config.external_ins or record:
@@ -836,7 +1162,8 @@ def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimCon
     clear1 = tn1.alt_m - ground1
     hit = (clear1 < 0.0) & config.ground_detection
     frac = jnp.clip(clear0 / jnp.where(clear0 - clear1 > 0.0, clear0 - clear1, 1.0), 0.0, 1.0)
-    out1 = f16_outputs(ac1, u, _gravity_b(tn1), tn1.alt_m, params.aircraft, config.f16)
+    air1 = None if atm1 is None else air_motion(tn1, atm1, clear1, params, config)
+    out1 = f16_outputs(ac1, u, _gravity_b(tn1), tn1.alt_m, params.aircraft, config.f16, **_aero_wind(air1, tn1.C_bl))
     env = params.envelope
     env_exit = (
         ~(out1.airspeed_mps >= env.airspeed_min_mps)
@@ -866,6 +1193,7 @@ def _step(state: SimState, inputs: StepInputs, params: SimParams, config: SimCon
         k=state.k + 1,
         health=h,
         baro_loop=loop1,
+        atmosphere=atm1,
     )
     finite_truth = _all_finite((ac1, tn1, sup1))
     finite = finite_truth & _all_finite(ext1) if config.external_ins else finite_truth
@@ -934,7 +1262,9 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
 
 def _log_row(state: SimState, params: SimParams, config: SimConfig, time_s) -> SimLog:
     tn, ac = state.true_nav, state.aircraft
-    out = f16_outputs(ac, state.controls, _gravity_b(tn), tn.alt_m, params.aircraft, config.f16)
+    air = None if state.atmosphere is None else air_motion(tn, state.atmosphere, _height_agl(tn, params), params, config)
+    out = f16_outputs(ac, state.controls, _gravity_b(tn), tn.alt_m, params.aircraft, config.f16,
+                      **_aero_wind(air, tn.C_bl))
     e = rotations.dcm_to_euler(tn.C_bl)
     if config.external_ins:
         err = nav_errors(state.ext_nav, tn)
@@ -1030,6 +1360,7 @@ def simulate(config: SimConfig, params: SimParams, init: SimInit, key, draw_inde
         :class:`RunResult`.
     """
     inputs, ext0 = draw_inputs(init, key, draw_index)
+    inputs = _with_turbulence_key(inputs, config, params, key, draw_index)
     s0 = init_sim_state(init, inputs, ext0, params, config)
 
     @jax.checkpoint
@@ -1113,11 +1444,15 @@ def truth_config(config: SimConfig) -> SimConfig:
     """The configuration that flies a truth alone: ``config`` without the external INS (and its baro loop).
 
     Raises:
-        ValueError: when ``config.fly_on_estimated_nav``: then the truth depends on the draw.
+        ValueError: when ``config.fly_on_estimated_nav`` or per-draw turbulence
+            (``config.turbulence`` with ``turbulence_per_draw``): then the truth depends on the draw.
     """
     if config.fly_on_estimated_nav:
         raise ValueError("the truth depends on the draw when SimConfig.fly_on_estimated_nav=True: "
                          "fly every draw in the full loop (jaxnav.sim.simulate)")  # fmt: skip
+    if config.turbulence is not None and config.turbulence_per_draw:
+        raise ValueError("the truth depends on the draw when the turbulence is drawn per draw "
+                         "(SimConfig.turbulence_per_draw=True): fly every draw in the full loop (jaxnav.sim.simulate)")
     return dataclasses.replace(config, external_ins=False, baro_aiding=False)
 
 
@@ -1153,6 +1488,7 @@ def fly_truth(config: SimConfig, params: SimParams, init: SimInit, *, n_log: int
     """
     cfg = truth_config(config)
     inputs, _ = draw_inputs(init, jax.random.key(0), 0)
+    inputs = _with_turbulence_key(inputs, cfg, params, jax.random.key(0), 0)
     s0 = init_sim_state(init, inputs, init.nav, params, cfg)
     T = _f(config.dt_s)
 

@@ -210,6 +210,8 @@ class DrawKeys(NamedTuple):
         baro_errors: key of the barometer constants (:data:`DRAW_BARO_ERRORS`).
         baro_noise: key of the barometer noise (:data:`DRAW_BARO_NOISE`).
         gps_noise: key of the DGPS noise (:data:`DRAW_GPS_NOISE`).
+        turbulence: key of the continuous turbulence (:data:`DRAW_TURBULENCE`;
+            equal to :func:`jaxnav.aircraft.wind.draw_turbulence_key`).
     """
 
     imu_errors: jax.Array
@@ -218,6 +220,7 @@ class DrawKeys(NamedTuple):
     baro_errors: jax.Array
     baro_noise: jax.Array
     gps_noise: jax.Array
+    turbulence: jax.Array
 
 
 def draw_key(master_key, draw_index) -> jax.Array:
@@ -254,6 +257,7 @@ def fan_out(master_key, draw_index) -> DrawKeys:
         baro_errors=sub(DRAW_BARO_ERRORS),
         baro_noise=sub(DRAW_BARO_NOISE),
         gps_noise=sub(DRAW_GPS_NOISE),
+        turbulence=sub(DRAW_TURBULENCE),
     )
 
 

@@ -13,8 +13,10 @@ other field that changes nothing, and on a listed field that does act.
 
 Two base scenarios between them switch every field on: the shipped
 ``simple_ins`` (Jacksboro terrain, fixed-step RK4, trimmed start) and a
-variant flying from a given state over flat terrain with the adaptive RK45
-and a DGPS receiver (where the tolerances and the flat-terrain settings act).
+variant flying from a given state over flat terrain with the adaptive RK45,
+a DGPS receiver, a log-law wind with a profile table and a gust, and von
+Kármán turbulence (where the tolerances, the flat-terrain, wind and
+turbulence settings act).
 """
 
 from __future__ import annotations
@@ -79,6 +81,12 @@ def _candidates(path: str, value, hint) -> list:
         return [m for m in S.GPS_MODES if m != value]
     if leaf == "start":
         return [m for m in S.INITIAL_STARTS if m != value]
+    if leaf == "law":
+        return [m for m in S.WIND_LAWS if m != value]
+    if leaf == "model":
+        return [m for m in S.TURBULENCE_MODELS if m != value]
+    if leaf == "severity":
+        return [m for m in S.TURBULENCE_SEVERITIES if m != value]
     if path == "terrain.name":
         return [n for n in S.TERRAIN_CHOICES if n != value]
     if isinstance(value, bool):
@@ -97,6 +105,10 @@ def _candidates(path: str, value, hint) -> list:
         s, n, w, e = value
         return [(s - 1.0, n, w, e), (s, n + 1.0, w, e)]
     if value is None:
+        if "WindConfig" in text:
+            return [S.WindConfig(speed_mps=10.0, from_deg=90.0)]
+        if "TurbulenceConfig" in text:
+            return [S.TurbulenceConfig()]
         if "GpsConfig" in text:
             return [S.GpsConfig(mode="dgps", rate_hz=1.0)]
         if "MeanStd3" in text:
@@ -121,8 +133,21 @@ def _without_ground_alt(sc):
     return dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, subsystems=sub, outputs=outputs))
 
 
+def _wind_law(law, **fields):
+    """Another near-ground wind law with its own parameter (the other law's must then be absent)."""
+    def change(sc):
+        w = dataclasses.replace(sc.wind, **{"law": law, "roughness_m": None, "power_exponent": None, **fields})
+        return dataclasses.replace(sc, wind=w)
+
+    return change
+
+
 #: Fields whose other value needs a second field changed with it to be valid.
-COUPLED = {"simulation.subsystems.ground_detection": _without_ground_alt}
+COUPLED = {
+    "simulation.subsystems.ground_detection": _without_ground_alt,
+    "wind.law": _wind_law("power"),
+    "wind.power_exponent": _wind_law("power", power_exponent=0.2),
+}
 
 
 def _perturbed(base, path, value, hint):
@@ -187,6 +212,10 @@ def _bases():
         simulation=dataclasses.replace(a.simulation, solver="rk45"),
         gps=S.GpsConfig(mode="dgps", rate_hz=1.0),
         montecarlo=dataclasses.replace(a.montecarlo, chunk_size=128),
+        wind=S.WindConfig(speed_mps=8.0, from_deg=250.0, law="log", roughness_m=0.05,
+                          profile=(S.WindLayer(500.0, 1.0, 2.0, 0.1), S.WindLayer(3000.0, 5.0, -3.0, 0.5)),
+                          gust_amplitude_mps=(0.0, 2.0, -1.0), gust_length_m=150.0, gust_start_s=1.0),
+        turbulence=S.TurbulenceConfig(model="von_karman", severity="light", W20_mps=5.0),
     )
     return {"simple_ins": a, "given start, flat, rk45, dgps": S.validate_scenario(b)}
 
@@ -229,7 +258,7 @@ def test_every_field_of_the_schema_acts(run0):
     # the walk covers the whole schema: every section of the file format is visited
     sections = {p.split(".")[0].split("[")[0] for p in paths}
     assert sections >= {"initial", "route", "terrain", "aircraft", "sensors", "initial_ins_errors", "gcas",
-                        "simulation", "montecarlo", "gps"}, sections
+                        "simulation", "montecarlo", "gps", "wind", "turbulence"}, sections
     assert len(paths) > 80, len(paths)
 
 

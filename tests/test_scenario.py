@@ -181,6 +181,18 @@ INVALID = [
     ("terrain.name", "", "a path to a .hgt or .npz"),
     ("name", "", "a string of 1 to 200"),
     ("description", 3.5, "a string"),
+    ("wind.law", "lg", "did you mean 'log'"),
+    ("wind.speed_mps", -1.0, "[0, 100] m/s"),
+    ("wind.from_deg", 400.0, "[0, 360] deg"),
+    ("wind.ref_height_m", 0.0, "(0, 1000] m"),
+    ("wind.gust_length_m", 0.0, "(0, 100000] m"),
+    ("wind.gust_amplitude_mps", [1.0, 2.0], "a list of 3 numbers"),
+    ("wind.profile", {"alt_m": 1.0}, "a list of 0 to 1000 tables"),
+    ("turbulence.model", "karman", "did you mean 'von_karman'"),
+    ("turbulence.severity", "extreme", "one of 'light', 'moderate', 'severe'"),
+    ("turbulence.pade_order", 7, "an integer in [1, 6]"),
+    ("turbulence.seed", -1, "an integer in [0, 2147483647]"),
+    ("turbulence.W20_mps", -3.0, "[0, 100] m/s"),
 ]
 
 
@@ -280,6 +292,42 @@ def test_cross_field_rules(base_dict):
     assert _error(d).paths == ("simulation.outputs.nav",)
     d["simulation"]["outputs"]["nav"] = ["lat", "lon", "alt"]
     assert S.scenario_from_dict(d).simulation.outputs.nav == ("lat", "lon", "alt")
+
+
+def test_wind_and_turbulence_sections_round_trip_and_are_off_by_default(base_dict, tmp_path):
+    assert S.scenario_from_dict(base_dict).wind is None and S.scenario_from_dict(base_dict).turbulence is None
+    d = copy.deepcopy(base_dict)
+    d["wind"] = {"speed_mps": 7.5, "from_deg": 200.0, "law": "power", "power_exponent": 0.2,
+                 "profile": [{"alt_m": 100.0, "north_mps": 3.0}, {"alt_m": 900.0, "east_mps": -4.0, "down_mps": 0.5}],
+                 "gust_amplitude_mps": [0.0, 1.0, -2.0], "gust_length_m": 60.0, "gust_start_s": 12.0}
+    d["turbulence"] = {"model": "von_karman", "severity": "severe", "W20_mps": 9.0, "pade_order": 3, "seed": 17}
+    s = S.scenario_from_dict(d)
+    assert s.wind.profile[1] == S.WindLayer(900.0, 0.0, -4.0, 0.5)
+    assert s.turbulence == S.TurbulenceConfig("von_karman", "severe", 9.0, 3, 17)
+    path = tmp_path / "windy.toml"
+    S.save_scenario(s, path)
+    assert S.load_scenario(path) == s
+    # an empty section: still valid, the defaults (a zero uniform wind, moderate Dryden per draw)
+    e = copy.deepcopy(base_dict)
+    e["wind"], e["turbulence"] = {}, {}
+    s = S.scenario_from_dict(e)
+    assert s.wind == S.WindConfig() and s.turbulence == S.TurbulenceConfig()
+    S.save_scenario(s, path)
+    assert S.load_scenario(path) == s
+
+
+def test_wind_cross_field_rules(base_dict):
+    d = copy.deepcopy(base_dict)
+    d["wind"] = {"law": "uniform", "roughness_m": 0.1}
+    err = _error(d)
+    assert err.paths == ("wind.roughness_m",) and "only with law = 'log'" in str(err)
+    d["wind"] = {"law": "log", "power_exponent": 0.1}
+    assert _error(d).paths == ("wind.power_exponent",)
+    d["wind"] = {"law": "log", "roughness_m": 3.0, "ref_height_m": 2.0}
+    assert _error(d).paths == ("wind.roughness_m",)
+    d["wind"] = {"profile": [{"alt_m": 500.0}, {"alt_m": 500.0}]}
+    err = _error(d)
+    assert err.paths == ("wind.profile[1].alt_m",) and "increase strictly" in str(err)
 
 
 def test_flat_options_only_with_flat_terrain(base_dict):

@@ -119,8 +119,10 @@ class F16State(NamedTuple):
     """Continuous state of the F-16 (SI); also the type of its derivative.
 
     Attributes:
-        vel_b_mps: (3,) body velocity relative to the air-mass-fixed earth
-            (U, V, W) [m/s] (no wind is modelled).
+        vel_b_mps: (3,) body velocity relative to the earth (U, V, W) [m/s]
+            (inertial: the rigid body and the INS use it); the aerodynamics
+            see the air-relative v_b − w_b when a wind w_b is passed
+            (:func:`f16_forces_moments`).
         omega_b_radps: (3,) body rates (P, Q, R) [rad/s] relative to the
             earth, taken as inertial (thesis §2.3.1, assumption 4).
         elevator_rad: () elevator position [rad], positive trailing edge down.
@@ -374,6 +376,15 @@ def _wind_angles(vel_b_mps):
     return jnp.arctan2(W, U), jnp.arctan2(V, uw), vt
 
 
+def _air_relative(func: str, vel, omega, wind_b_mps, gust_rates_b_radps):
+    """(v_b − w_b, ω_b − ω_g): the air-relative velocity and the aerodynamic rates (unchanged when not given)."""
+    if wind_b_mps is not None:
+        vel = vel - _vec(func, "wind_b_mps", wind_b_mps, 3)
+    if gust_rates_b_radps is not None:
+        omega = omega - _vec(func, "gust_rates_b_radps", gust_rates_b_radps, 3)
+    return vel, omega
+
+
 def f16_forces_moments(
     vel_b_mps,
     omega_b_radps,
@@ -384,8 +395,24 @@ def f16_forces_moments(
     alt_m,
     params,
     config: F16Config = F16Config(),
+    wind_b_mps=None,
+    gust_rates_b_radps=None,
 ) -> F16ForcesMoments:
     """Aerodynamic and thrust forces and moments from surface *positions*.
+
+    In a moving air mass the aerodynamics see the air-relative velocity and
+    rates (Stevens & Lewis, ch. 3, atmospheric disturbances: the forces
+    depend on the velocity relative to the air mass; MIL-F-8785C §3.7 /
+    MIL-HDBK-1797 for the turbulence rates, the rotary gusts acting as
+    body rates of the opposite sign):
+
+        v_air = v_b − w_b,   w_b = C_lb w_NED (+ gust velocity in body axes)
+        ω_aero = ω_b − (p_g, q_g, r_g)
+
+    with v_b, ω_b the earth-relative (inertial) body velocity and rates of
+    the rigid body. Everything below uses (U, V, W) = v_air and
+    (P, Q, R) = ω_aero; without a wind (``None``, the default) they are v_b
+    and ω_b exactly (a zero wind gives the same bits).
 
     α = atan2(W, U), β = asin(V/V_T) (thesis (3.2)); air data per
     ``config.atmosphere`` (:func:`jaxnav.aircraft.air_data`); coefficients by
@@ -399,21 +426,28 @@ def f16_forces_moments(
     actuators, as the book's 13-state model does.
 
     Args:
-        vel_b_mps: (3,) (U, V, W) [m/s], V_T > 0.
+        vel_b_mps: (3,) earth-relative body velocity (U, V, W) [m/s], V_T of the
+            air-relative velocity > 0.
         omega_b_radps: (3,) (P, Q, R) [rad/s].
         elevator_rad, aileron_rad, rudder_rad: () surface positions [rad].
         power_pct: () engine power level POW [%].
         alt_m: () altitude [m] (for air data and thrust).
         params: :class:`F16Params`.
         config: static :class:`F16Config` (atmosphere, aero/thrust switches).
+        wind_b_mps: optional (3,) velocity of the air mass at the aircraft in
+            body axes [m/s] (steady wind C_lb w_NED plus gust velocities).
+        gust_rates_b_radps: optional (3,) turbulence angular rates
+            (p_g, q_g, r_g) [rad/s], subtracted from (P, Q, R) in the
+            aerodynamic (damping) terms.
 
     Returns:
-        :class:`F16ForcesMoments`.
+        :class:`F16ForcesMoments` (α, β, V_T, Mach, q̄ of the air-relative velocity).
     """
     func = "f16_forces_moments"
     config = _check_config(func, config)
     vel = _vec(func, "vel_b_mps", vel_b_mps, 3)
     omega = _vec(func, "omega_b_radps", omega_b_radps, 3)
+    vel, omega = _air_relative(func, vel, omega, wind_b_mps, gust_rates_b_radps)
     alpha, beta, vt = _wind_angles(vel)
     air = air_data(vt, alt_m, params, config.atmosphere)
     zero = jnp.zeros((), dtype=jnp.float64)
@@ -446,7 +480,7 @@ def _check_state(func: str, state, controls, gravity_b_mps2, alt_m):
     return _vec(func, "gravity_b_mps2", gravity_b_mps2, 3), _scalar(func, "alt_m", alt_m)
 
 
-def _forces_from_state(state, alt_m, params, config):
+def _forces_from_state(state, alt_m, params, config, wind_b_mps=None, gust_rates_b_radps=None):
     return f16_forces_moments(
         state.vel_b_mps,
         state.omega_b_radps,
@@ -457,6 +491,8 @@ def _forces_from_state(state, alt_m, params, config):
         alt_m,
         params,
         config,
+        wind_b_mps,
+        gust_rates_b_radps,
     )
 
 
@@ -467,6 +503,8 @@ def f16_derivative(
     alt_m,
     params: F16Params,
     config: F16Config = F16Config(),
+    wind_b_mps=None,
+    gust_rates_b_radps=None,
 ) -> F16State:
     """Time derivative of the F-16 state (SI model with actuators and engine).
 
@@ -486,6 +524,12 @@ def f16_derivative(
         alt_m: () altitude [m].
         params: :class:`F16Params`.
         config: static :class:`F16Config`.
+        wind_b_mps: optional (3,) air-mass velocity at the aircraft in body axes
+            [m/s]: the aerodynamics see v_b − w_b (:func:`f16_forces_moments`;
+            Stevens & Lewis ch. 3), the rigid body keeps the earth-relative v_b.
+        gust_rates_b_radps: optional (3,) turbulence rates (p_g, q_g, r_g)
+            [rad/s], subtracted from the body rates in the aerodynamic terms
+            (MIL-F-8785C §3.7).
 
     Returns:
         :class:`F16State` whose fields are the time derivatives (m/s², rad/s²,
@@ -497,7 +541,7 @@ def f16_derivative(
     func = "f16_derivative"
     config = _check_config(func, config)
     gravity, alt = _check_state(func, state, controls, gravity_b_mps2, alt_m)
-    fm = _forces_from_state(state, alt, params, config)
+    fm = _forces_from_state(state, alt, params, config, wind_b_mps, gust_rates_b_radps)
     force = fm.aero_force_b_N + jnp.stack([fm.thrust_N, 0.0 * fm.thrust_N, 0.0 * fm.thrust_N])
     vel_dot, omega_dot = rigid_body_derivative(
         state.vel_b_mps, state.omega_b_radps, force, fm.moment_b_Nm, gravity, params
@@ -516,6 +560,8 @@ def f16_outputs(
     alt_m,
     params: F16Params,
     config: F16Config = F16Config(),
+    wind_b_mps=None,
+    gust_rates_b_radps=None,
 ) -> F16Outputs:
     """Aerodynamic output data (thesis §5.2.4) at one state.
 
@@ -537,14 +583,21 @@ def f16_outputs(
         alt_m: () altitude [m].
         params: :class:`F16Params`.
         config: static :class:`F16Config`.
+        wind_b_mps: optional (3,) air-mass velocity at the aircraft in body axes
+            [m/s]: the aerodynamics see v_b − w_b (:func:`f16_forces_moments`;
+            Stevens & Lewis ch. 3), the rigid body keeps the earth-relative v_b.
+        gust_rates_b_radps: optional (3,) turbulence rates (p_g, q_g, r_g)
+            [rad/s], subtracted from the body rates in the aerodynamic terms
+            (MIL-F-8785C §3.7).
 
     Returns:
-        :class:`F16Outputs`.
+        :class:`F16Outputs` (α, β, airspeed, Mach, q̄ and the wind-axis forces
+        air-relative; ``vel_b_mps`` and ``omega_b_radps`` the earth-relative state).
     """
     func = "f16_outputs"
     config = _check_config(func, config)
     _, alt = _check_state(func, state, controls, gravity_b_mps2, alt_m)
-    fm = _forces_from_state(state, alt, params, config)
+    fm = _forces_from_state(state, alt, params, config, wind_b_mps, gust_rates_b_radps)
     fa = fm.aero_force_b_N
     ca, sa = jnp.cos(fm.alpha_rad), jnp.sin(fm.alpha_rad)
     cb, sb = jnp.cos(fm.beta_rad), jnp.sin(fm.beta_rad)

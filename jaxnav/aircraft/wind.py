@@ -1,7 +1,9 @@
 """Atmospheric disturbances: steady wind by altitude, the discrete 1 − cos gust, continuous turbulence.
 
 A library of pure JAX functions (float64, ``jit``/``vmap``-able, SI units at
-the interface). It is not yet wired into the aircraft or the closed loop.
+the interface). The closed loop flies them (:mod:`jaxnav.sim`,
+``SimConfig.wind`` and ``SimConfig.turbulence``; the aircraft sees the
+air-relative velocity, :func:`jaxnav.aircraft.f16_forces_moments`).
 
 Steady wind (NED air-mass velocity [m/s], positive where the air moves to):
 
@@ -140,6 +142,7 @@ __all__ = [
     "discretize_turbulence",
     "init_turbulence_state",
     "turbulence_output",
+    "turbulence_output_at",
     "turbulence_advance",
     "turbulence_step",
     "turbulence_series",
@@ -982,6 +985,29 @@ def turbulence_output(state: TurbulenceState, filters: TurbulenceFilters) -> tup
     w = _matvec(filters.out_w, state.x_w)
     p = _matvec(filters.out_p, state.x_p)
     return jnp.stack([u[0], v[0], w[0]]), jnp.stack([p[0], w[1], v[1]])
+
+
+def turbulence_output_at(state: TurbulenceState, h_m, params: TurbulenceParams) -> tuple[jax.Array, jax.Array]:
+    """Gust velocities and rates of a state at altitude h: y = C(h) x without discretising a step.
+
+    The output matrices C depend on σ(h), L(h) and the span only (not on V or
+    dt), so this equals ``turbulence_output(state, discretize_turbulence(V, h, params, dt))``
+    for any V, dt, at the cost of the output matrices alone.
+
+    Args:
+        state: :class:`TurbulenceState`.
+        h_m: altitude [m] (height above ground for the low-altitude forms), scalar.
+        params: :class:`TurbulenceParams`.
+
+    Returns:
+        (gust velocity (u_g, v_g, w_g) (3,) [m/s], gust rates (p_g, q_g, r_g) (3,) [rad/s]).
+    """
+    _check_params(params, "turbulence_output_at")
+    sigma, scale = turbulence_intensity(h_m, params)
+    _, _, (out_u, out_v, out_w, out_p) = _blocks(sigma, scale, params)
+    zero = jnp.zeros((1, 1), dtype=jnp.float64)
+    f = TurbulenceFilters(zero, zero, zero, zero, zero, zero, zero, zero, out_u, out_v, out_w, out_p)
+    return turbulence_output(state, f)
 
 
 def _noise(key, k, state: TurbulenceState):

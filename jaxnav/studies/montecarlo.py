@@ -389,8 +389,11 @@ def per_draw_truth_reason(scenario) -> str | None:
     A draw's randomness (:func:`jaxnav.sim.draw_inputs`) enters through the
     external INS only; the truth (aircraft, guidance, autopilot, true INS,
     supervisor) reads none of it unless the guidance and autopilot fly on the
-    external INS (``simulation.subsystems.fly_on_estimated_nav``). Without
-    the external INS there is no sensor chain to draw.
+    external INS (``simulation.subsystems.fly_on_estimated_nav``) or the
+    turbulence is drawn per draw (a ``[turbulence]`` section without a
+    ``seed``: each draw flies its own air). A steady wind, a gust or a
+    turbulence of a fixed seed is the same for every draw. Without the
+    external INS there is no sensor chain to draw.
 
     Returns:
         a sentence fragment, or None.
@@ -401,6 +404,10 @@ def per_draw_truth_reason(scenario) -> str | None:
     if sub.fly_on_estimated_nav:
         return ("the aircraft flies on the external INS (simulation.subsystems.fly_on_estimated_nav = true), "
                 "so each draw's errors steer its own flight")  # fmt: skip
+    turb = getattr(scenario, "turbulence", None)
+    if turb is not None and turb.seed is None:
+        return ("the turbulence is drawn per draw ([turbulence] without a seed), "
+                "so each draw flies through its own air")  # fmt: skip
     return None
 
 

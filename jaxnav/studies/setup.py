@@ -14,14 +14,19 @@ line) starts from here, so a scenario field means the same everywhere
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
+
+import numpy as np
 
 from jaxnav import control, sim
 from jaxnav._config import f64 as _f
 from jaxnav.aircraft import F16Controls, F16Params, F16State
+from jaxnav.aircraft import wind as wind_mod
 from jaxnav.aircraft.trim import trim_level
-from jaxnav.math import earth, rotations
+from jaxnav.math import earth, rotations, terrain
 from jaxnav.nav.strapdown import NavState, baro_gains
 from jaxnav.nav.supervisor import SupervisorThresholds
 from jaxnav.sim import (
@@ -35,7 +40,8 @@ from jaxnav.sim import (
     default_envelope,
 )
 
-__all__ = ["check_scenario", "initial_condition", "closed_loop_setup", "run_scenario"]
+__all__ = ["check_scenario", "wind_params", "turbulence_params", "initial_condition", "closed_loop_setup",
+           "run_scenario"]
 
 
 def check_scenario(func: str, name: str, scenario, allowed: str = "a jaxnav.scenario.Scenario"):
@@ -52,6 +58,57 @@ def check_scenario(func: str, name: str, scenario, allowed: str = "a jaxnav.scen
                 f"jaxnav.scenario.load_scenario(path) for a file")
     raise ValueError(f"{func}: {name} must be {allowed}, got {type(scenario).__name__} "
                      f"{scenario!r:.80}{hint}")
+
+
+def wind_params(scenario) -> sim.WindParams | None:
+    """The :class:`jaxnav.sim.WindParams` of ``scenario.wind`` (None without a ``[wind]``).
+
+    profile = the ``[[wind.profile]]`` table (:func:`jaxnav.aircraft.wind.wind_profile`;
+    none: a zero table), u_ref = ``speed_mps``, ψ_w = ``from_deg`` · π/180,
+    h_ref = ``ref_height_m``, z0 = ``roughness_m`` (default 0.15 ft), α =
+    ``power_exponent`` (default 1/7), gust V_m (NED), d_m, t_start as written.
+    """
+    w = scenario.wind
+    if w is None:
+        return None
+    if w.profile:
+        profile = wind_mod.wind_profile([x.alt_m for x in w.profile], [x.north_mps for x in w.profile],
+                                        [x.east_mps for x in w.profile], [x.down_mps for x in w.profile])
+    else:
+        profile = wind_mod.wind_profile([0.0], [0.0], [0.0])
+    return sim.WindParams(
+        profile=profile,
+        ref_speed_mps=_f(w.speed_mps),
+        from_rad=_f(math.radians(w.from_deg)),
+        ref_height_m=_f(w.ref_height_m),
+        roughness_m=_f(wind_mod.Z0_CATEGORY_C_M if w.roughness_m is None else w.roughness_m),
+        power_exponent=_f(1.0 / 7.0 if w.power_exponent is None else w.power_exponent),
+        gust_amplitude_ned_mps=_f(np.asarray(w.gust_amplitude_mps, dtype=np.float64)),
+        gust_length_m=_f(w.gust_length_m),
+        gust_start_s=_f(w.gust_start_s),
+    )
+
+
+def turbulence_params(scenario):
+    """The :class:`jaxnav.aircraft.wind.TurbulenceParams` of ``scenario.turbulence`` (None without one).
+
+    :func:`jaxnav.aircraft.wind.turbulence_params` (model, severity, W20_mps, pade_order),
+    the F-16's span.
+    """
+    t = scenario.turbulence
+    if t is None:
+        return None
+    return wind_mod.turbulence_params(t.model, t.severity, W20_mps=t.W20_mps, pade_order=int(t.pade_order))
+
+
+def _start_wind_ned(scenario, alt_m, lat_rad, lon_rad):
+    """The steady wind at the start point (NED, [m/s]; zeros without a ``[wind]``), gust distance 0."""
+    wp = wind_params(scenario)
+    if wp is None:
+        return None
+    h_ground = terrain.height_m(scenario.terrain_grid(), lat_rad, lon_rad)
+    law = scenario.wind.law
+    return sim.steady_wind_ned(wp, alt_m, alt_m - h_ground, law, 0.0)
 
 
 def initial_condition(scenario, ac_params: F16Params | None = None) -> tuple[F16State, NavState, F16Controls]:
@@ -74,6 +131,13 @@ def initial_condition(scenario, ac_params: F16Params | None = None) -> tuple[F16
 
     The position is the scenario's latitude, longitude and altitude.
 
+    In a ``[wind]`` (w_NED at the start point, :func:`jaxnav.sim.steady_wind_ned`)
+    the trim is air-relative: ``"trim"`` flies the trim's air velocity
+    v_air,B through the moving air, so v_B = v_air,B + C_lb w_NED and
+    v_L = C_bl v_air,B + w_NED (the ground velocity is the air velocity plus
+    the wind); ``"given"`` keeps the written (earth-relative) v_B and trims
+    the controls at the airspeed |v_B − C_lb w_NED|.
+
     Args:
         scenario: a :class:`jaxnav.scenario.Scenario`.
         ac_params: :class:`jaxnav.aircraft.F16Params` (default the scenario's).
@@ -91,7 +155,11 @@ def initial_condition(scenario, ac_params: F16Params | None = None) -> tuple[F16
     si = scenario.initial_state_si()
     ini = scenario.initial
     g0 = float(jnp.linalg.norm(earth.gravity_ned_mps2(si.lat_rad, si.alt_m)))
-    vt = float(jnp.linalg.norm(si.vel_body_mps))
+    w0 = _start_wind_ned(scenario, si.alt_m, si.lat_rad, si.lon_rad)
+    if w0 is None or ini.start == "trim":
+        vt = float(jnp.linalg.norm(si.vel_body_mps))
+    else:
+        vt = float(jnp.linalg.norm(si.vel_body_mps - si.C_bl.T @ w0))
     try:
         tr = trim_level(vt, float(si.alt_m), ac_params, yaw_rad=float(si.yaw_rad), g_mps2=g0)
     except ValueError as exc:
@@ -102,6 +170,9 @@ def initial_condition(scenario, ac_params: F16Params | None = None) -> tuple[F16
         e = tr.state.euler_rad
         C_bl = rotations.euler_to_dcm(e[0], e[1], e[2])
         vel_ned = C_bl @ ac0.vel_b_mps
+        if w0 is not None:  # the trim is air-relative: over the ground, the air velocity plus the wind
+            ac0 = ac0._replace(vel_b_mps=ac0.vel_b_mps + C_bl.T @ w0)
+            vel_ned = vel_ned + w0
     elif ini.start == "given":
         power = tr.state.f16.power_pct if ini.power_percent is None else _f(ini.power_percent)
         ac0 = tr.state.f16._replace(vel_b_mps=si.vel_body_mps, omega_b_radps=si.omega_b_radps, power_pct=power)
@@ -122,6 +193,13 @@ def closed_loop_setup(scenario, **config_overrides) -> SimSetup:
     attitude and the external INS at it plus the drawn initial error
     (:func:`jaxnav.sim.init_sim_state`, :func:`jaxnav.sim.draw_inputs`). The autopilot's
     integrators start at zero and its sample time is T.
+
+    A ``[wind]`` section sets ``SimConfig.wind`` (and ``wind_law``) and
+    ``SimParams.wind`` (:func:`wind_params`); a ``[turbulence]`` section sets
+    ``SimConfig.turbulence`` (the model), ``turbulence_pade_order``,
+    ``turbulence_per_draw`` (no ``seed``) and ``SimParams.turbulence``
+    (:func:`turbulence_params`), ``SimParams.turbulence_seed``. Absent, the
+    setup is the still-air one, field for field.
 
     Args:
         scenario: a :class:`jaxnav.scenario.Scenario` (from
@@ -148,6 +226,13 @@ def closed_loop_setup(scenario, **config_overrides) -> SimSetup:
         fly_on_estimated_nav=bool(sub.fly_on_estimated_nav),
         baro_aiding=bool(getattr(sub, "baro_aiding", False)),
     )
+    wind = getattr(sc, "wind", None)
+    turb = getattr(sc, "turbulence", None)
+    if wind is not None:
+        cfg.update(wind=True, wind_law=wind.law)
+    if turb is not None:
+        cfg.update(turbulence=turb.model, turbulence_pade_order=int(turb.pade_order),
+                   turbulence_per_draw=turb.seed is None)
     cfg.update(config_overrides)
     config = SimConfig(**cfg)
     ac_params = sc.aircraft_params()
@@ -166,6 +251,9 @@ def closed_loop_setup(scenario, **config_overrides) -> SimSetup:
         envelope=default_envelope(),
         open_loop=jnp.zeros((), bool),
         baro_gains=baro_gains(BARO_TIME_CONSTANT_S, si.lat_rad, si.alt_m),
+        wind=wind_params(sc),
+        turbulence=turbulence_params(sc),
+        turbulence_seed=None if turb is None else jnp.asarray(0 if turb.seed is None else turb.seed, jnp.int32),
     )
     init = SimInit(ac0, nav0, u0, sc.imu_spec(), mean, std, sc.baro_spec())
     return SimSetup(config, strongly_typed(params), strongly_typed(init))
