@@ -27,7 +27,8 @@ section                contents                                               th
                        near-ground speed and direction with a uniform, log
                        or power law, a 1 − cos gust (:class:`WindConfig`)
 ``turbulence``         (optional) continuous Dryden or von Kármán             MIL-F-8785C §3.7
-                       turbulence by severity or W20 (:class:`TurbulenceConfig`)
+                       turbulence by severity or W20
+                       (:class:`TurbulenceConfig`)
 =====================  =====================================================  ======================
 
 It is plain Python (frozen dataclasses, never traced): the edge of jaxnav.

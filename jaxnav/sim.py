@@ -1230,7 +1230,10 @@ def sim_step(state: SimState, inputs: StepInputs, params: SimParams, config: Sim
        (2.6)/(2.7)/(2.15), (2.29)/(2.39), where g_b = C_lb g_pb and the true
        INS is driven continuously by (f_b, ω_ib) =
        ideal_imu_from_body_motion(true INS, v_B, v̇_B, ω_lb) (thesis (3.9));
-       then C_bl ← orth(C_bl) (thesis §2.1.3) and q ← q/|q|;
+       then C_bl ← orth(C_bl) (thesis §2.1.3) and q ← q/|q|; with wind or
+       turbulence the air of t_k (:func:`air_motion`) is held over the step
+       in the aerodynamics of steps 1 and 2 and the turbulence filter
+       advances once (:class:`AtmosphereState`);
     3. sensors (thesis §3.5): (f̄_b, ω̄_ib) = the constant sample that
        carries the mechanisation from the true INS state at t_k to its
        attitude and velocity at t_k + T (:func:`ideal_held_sample`: what an

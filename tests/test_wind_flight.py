@@ -1,10 +1,10 @@
 """The closed loop in a moving air mass: steady wind, 1 − cos gust, continuous turbulence (jaxnav.sim).
 
-Every flight here is 3 s of ``simple_ins`` logged every 10 steps. All runs
-with wind go through ONE compiled program (wind and Dryden turbulence on;
-"no turbulence" is the turbulence of zero intensity, "still air" the zero
-wind), the still-air reference through today's program (both flags off),
-and the batch check through one vmapped program of three draws.
+Every flight here is 3 s of ``simple_ins`` (supervisor off, to compile
+less) logged every 10 steps. All runs with wind go through ONE compiled
+program (wind and Dryden turbulence on; "no turbulence" is the turbulence of
+zero intensity, "still air" the zero wind), the still-air reference through
+today's program (both flags off).
 """
 
 from __future__ import annotations
@@ -27,7 +27,9 @@ from jaxnav.studies.setup import closed_loop_setup
 MAX_T_S = 3.0
 DECIMATE = 10
 N_LOG = 30
-WIND_CONFIG = dict(wind=True, wind_law="uniform", turbulence="dryden", turbulence_pade_order=2, turbulence_per_draw=True)
+TODAY_CONFIG = dict(supervisor=False)
+WIND_CONFIG = dict(supervisor=False, wind=True, wind_law="uniform", turbulence="dryden", turbulence_pade_order=2,
+                   turbulence_per_draw=True)
 
 
 def _f(x):
@@ -68,7 +70,7 @@ def still():
 @pytest.fixture(scope="module")
 def today(still):
     """Today's program (wind and turbulence off), closed loop."""
-    return _run(closed_loop_setup(still))
+    return _run(closed_loop_setup(still, **TODAY_CONFIG))
 
 
 def _north_east_m(log):
@@ -77,32 +79,36 @@ def _north_east_m(log):
     return np.stack([np.asarray(d.north_m), np.asarray(d.east_m)], axis=-1)
 
 
+@jax.jit
+def _kernels(st, u, g, params, zero, w, pg):
+    h = _f(1500.0)
+    plain = (f16_derivative(st, u, g, h, params), f16_outputs(st, u, g, h, params))
+    zero_wind = (f16_derivative(st, u, g, h, params, wind_b_mps=zero, gust_rates_b_radps=zero),
+                 f16_outputs(st, u, g, h, params, wind_b_mps=zero, gust_rates_b_radps=zero))
+    windy = f16_outputs(st, u, g, h, params, wind_b_mps=w, gust_rates_b_radps=pg)
+    moved = f16_outputs(st._replace(vel_b_mps=st.vel_b_mps - w, omega_b_radps=st.omega_b_radps - pg), u, g, h, params)
+    return plain, zero_wind, windy, moved
+
+
 def test_zero_wind_kernels_are_bitwise_the_still_air_ones():
-    rng = np.random.default_rng(3)
     from jaxnav.aircraft import default_params
 
+    rng = np.random.default_rng(3)
     params = default_params()
     for _ in range(3):
         st = F16State(_f(rng.normal([200.0, 5.0, 15.0], [20.0, 5.0, 5.0])), _f(rng.normal(0.0, 0.2, 3)),
                       _f(-0.05), _f(0.01), _f(-0.02), _f(60.0))
         u = F16Controls(_f(0.6), _f(-0.05), _f(0.0), _f(0.0))
-        g = _f([0.5, 0.3, 9.7])
-        zero = _f([0.0, 0.0, 0.0])
-        for fn in (f16_derivative, f16_outputs):
-            a = fn(st, u, g, _f(1500.0), params)
-            b = fn(st, u, g, _f(1500.0), params, wind_b_mps=zero, gust_rates_b_radps=zero)
-            for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
-                np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        w, pg = _f(rng.normal(0.0, 10.0, 3)), _f(rng.normal(0.0, 0.05, 3))
+        plain, zero_wind, windy, moved = _kernels(st, u, _f([0.5, 0.3, 9.7]), params, _f([0.0, 0.0, 0.0]), w, pg)
+        for x, y in zip(jax.tree_util.tree_leaves(plain), jax.tree_util.tree_leaves(zero_wind)):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
         # a wind is the same as flying the air-relative velocity (aero only), with the gust rates off the body rates
-        w = _f(rng.normal(0.0, 10.0, 3))
-        pg = _f(rng.normal(0.0, 0.05, 3))
-        a = f16_outputs(st, u, g, _f(1500.0), params, wind_b_mps=w, gust_rates_b_radps=pg)
-        b = f16_outputs(st._replace(vel_b_mps=st.vel_b_mps - w, omega_b_radps=st.omega_b_radps - pg), u, g,
-                        _f(1500.0), params)
         for name in ("alpha_rad", "beta_rad", "airspeed_mps", "mach", "qbar_Pa", "aero_force_b_N", "moment_b_Nm"):
-            np.testing.assert_allclose(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), rtol=1e-13,
-                                       atol=1e-12, err_msg=name)
-        np.testing.assert_array_equal(np.asarray(a.vel_b_mps), np.asarray(st.vel_b_mps))  # the state stays inertial
+            np.testing.assert_allclose(np.asarray(getattr(windy, name)), np.asarray(getattr(moved, name)),
+                                       rtol=1e-13, atol=1e-12, err_msg=name)
+        assert abs(float(windy.airspeed_mps) - float(plain[1].airspeed_mps)) > 0.1
+        np.testing.assert_array_equal(np.asarray(windy.vel_b_mps), np.asarray(st.vel_b_mps))  # the state stays inertial
 
 
 def test_zero_wind_and_zero_turbulence_fly_bitwise_todays_run(still, today):
