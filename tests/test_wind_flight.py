@@ -258,3 +258,34 @@ def test_turbulence_drawn_per_draw_makes_a_study_fly_every_draw(still):
     with pytest.raises(ValueError, match="turbulence"):
         sim.truth_config(s.config)
     assert not closed_loop_setup(seeded).config.turbulence_per_draw
+
+
+def test_the_start_in_a_wind_is_air_relative(still):
+    psi = math.radians(120.0)
+    w = np.array([-20.0 * math.cos(psi), -20.0 * math.sin(psi), 0.0])
+    calm, windy = closed_loop_setup(still), closed_loop_setup(_wind_scenario(speed_mps=20.0, from_deg=120.0))
+    C = np.asarray(calm.init.nav.C_bl)
+    # trim start: the trim's air velocity, plus the wind over the ground; the same controls
+    np.testing.assert_allclose(np.asarray(windy.init.nav.vel_ned_mps), np.asarray(calm.init.nav.vel_ned_mps) + w,
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(windy.init.aircraft.vel_b_mps), np.asarray(calm.init.aircraft.vel_b_mps)
+                               + C.T @ w, rtol=0, atol=1e-12)
+    for x, y in zip(windy.init.controls, calm.init.controls):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # given start: the written velocity stays the ground velocity; the controls are those of the airspeed
+    given = dataclasses.replace(still.initial, start="given", pitch_deg=3.0)
+    a = closed_loop_setup(S.validate_scenario(dataclasses.replace(still, initial=given)))
+    b = closed_loop_setup(S.validate_scenario(dataclasses.replace(_wind_scenario(speed_mps=20.0, from_deg=120.0),
+                                                                  initial=given)))
+    np.testing.assert_array_equal(np.asarray(b.init.aircraft.vel_b_mps), np.asarray(a.init.aircraft.vel_b_mps))
+    np.testing.assert_array_equal(np.asarray(b.init.nav.vel_ned_mps), np.asarray(a.init.nav.vel_ned_mps))
+    from jaxnav.aircraft.trim import trim_level
+
+    si = still.initial_state_si()
+    Cg = np.asarray(a.init.nav.C_bl)
+    v_air = np.asarray(a.init.aircraft.vel_b_mps) - Cg.T @ w
+    g0 = float(np.linalg.norm(np.asarray(earth.gravity_ned_mps2(si.lat_rad, si.alt_m))))
+    tr = trim_level(float(np.linalg.norm(v_air)), float(si.alt_m), still.aircraft_params(), yaw_rad=float(si.yaw_rad),
+                    g_mps2=g0)
+    np.testing.assert_allclose(float(b.init.controls.throttle), float(tr.controls.throttle), rtol=1e-12)
+    assert abs(float(b.init.controls.throttle) - float(a.init.controls.throttle)) > 1e-4

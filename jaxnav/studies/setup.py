@@ -102,7 +102,7 @@ def turbulence_params(scenario):
 
 
 def _start_wind_ned(scenario, alt_m, lat_rad, lon_rad):
-    """The steady wind at the start point (NED, [m/s]; zeros without a ``[wind]``), gust distance 0."""
+    """The steady wind at the start point (NED, [m/s]; None without a ``[wind]``), gust distance 0."""
     wp = wind_params(scenario)
     if wp is None:
         return None
@@ -164,7 +164,8 @@ def initial_condition(scenario, ac_params: F16Params | None = None) -> tuple[F16
         tr = trim_level(vt, float(si.alt_m), ac_params, yaw_rad=float(si.yaw_rad), g_mps2=g0)
     except ValueError as exc:
         raise ValueError(f"initial_condition: the initial controls (initial.start = {ini.start!r}) come from a "
-                         f"level trim at |initial.vel_body_mps| and initial.alt_m: {exc}") from None
+                         f"level trim at |initial.vel_body_mps| (relative to the air in a [wind]) and initial.alt_m: "
+                         f"{exc}") from None
     if ini.start == "trim":
         ac0 = tr.state.f16
         e = tr.state.euler_rad
