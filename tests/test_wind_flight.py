@@ -20,7 +20,7 @@ import pytest
 from jaxnav import scenario as S
 from jaxnav import sim, streams
 from jaxnav.aircraft import F16Controls, F16State, f16_derivative, f16_outputs, wind
-from jaxnav.math import earth
+from jaxnav.math import earth, terrain
 from jaxnav.studies import montecarlo
 from jaxnav.studies.setup import closed_loop_setup
 
@@ -217,8 +217,9 @@ def _draw_turbulence(config, params, key, h_m, i):
 def test_turbulence_of_draw_i_depends_on_the_seed_and_i_only(still):
     s = _setup(still, turbulence=_TURB)
     key = jax.random.key(11)
-    h0 = s.init.nav.alt_m
-    fn = jax.jit(jax.vmap(lambda i: _draw_turbulence(s.config, s.params, key, h0, i)))
+    nav0 = s.init.nav
+    agl0 = float(nav0.alt_m) - float(terrain.height_m(s.params.terrain, nav0.lat_rad, nav0.lon_rad))
+    fn = jax.jit(jax.vmap(lambda i: _draw_turbulence(s.config, s.params, key, agl0, i)))
     three = fn(jnp.asarray([0, 1, 2], jnp.int32))
     for pos, i in enumerate((0, 1, 2)):
         one = fn(jnp.asarray([i], jnp.int32))
@@ -231,7 +232,7 @@ def test_turbulence_of_draw_i_depends_on_the_seed_and_i_only(still):
     # in the closed loop: the flight's turbulence starts at that state, and the draws fly different air
     a, b = _run(s, key=11, draw=1), _run(s, key=11, draw=2)
     x0 = jax.tree_util.tree_map(lambda v: np.asarray(v)[1], three[0])
-    gust = np.asarray(wind.turbulence_output_at(x0, h0 - float(a.log.ground_m[0]), _TURB)[0])
+    gust = np.asarray(wind.turbulence_output_at(x0, agl0, _TURB)[0])
     assert np.linalg.norm(gust) > 0.1
     v_air0 = np.asarray(s.init.aircraft.vel_b_mps) - gust  # still air but for the turbulence (body axes)
     np.testing.assert_allclose(float(a.log.airspeed_mps[0]), np.linalg.norm(v_air0), rtol=1e-12)
