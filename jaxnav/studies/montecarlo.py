@@ -365,8 +365,10 @@ def identical_draws_reason(scenario) -> str | None:
     the IMU's drawn errors (misalignment, scale factor, bias: their std) and
     noise processes (white noise, bias instability, random walk: their
     densities), the initial INS error (its std) and, with baro aiding, the
-    barometer's drawn errors and noise. The draws are identical when the
-    external INS is off, or when all of these are zero.
+    barometer's drawn errors and noise — and, with a ``[turbulence]`` section
+    without a seed, through the air each draw flies. The draws are identical
+    when there is no per-draw turbulence and the external INS is off or all of
+    these are zero.
 
     Args:
         scenario: a :class:`jaxnav.scenario.Scenario`.
@@ -375,6 +377,8 @@ def identical_draws_reason(scenario) -> str | None:
         a sentence fragment ("the external INS is off (simulation.subsystems.external_ins = false)"), or None.
     """
     sub = scenario.simulation.subsystems
+    if _turbulence_per_draw(scenario):
+        return None
     if not sub.external_ins:
         return "the external INS is off (simulation.subsystems.external_ins = false), so no draw has sensor errors"
     imu = scenario.imu_spec()
@@ -404,19 +408,31 @@ def per_draw_truth_reason(scenario) -> str | None:
     A draw's randomness (:func:`jaxnav.sim.draw_inputs`) enters through the
     external INS only; the truth (aircraft, guidance, autopilot, true INS,
     supervisor) reads none of it unless the guidance and autopilot fly on the
-    external INS (``simulation.subsystems.fly_on_estimated_nav``). Without
-    the external INS there is no sensor chain to draw.
+    external INS (``simulation.subsystems.fly_on_estimated_nav``) or the
+    turbulence is drawn per draw (a ``[turbulence]`` section without a
+    ``seed``: each draw flies its own air). A steady wind, a gust or a
+    turbulence of a fixed seed is the same for every draw. Without the
+    external INS there is no sensor chain to draw.
 
     Returns:
         a sentence fragment, or None.
     """
     sub = scenario.simulation.subsystems
+    if _turbulence_per_draw(scenario):
+        return ("the turbulence is drawn per draw ([turbulence] without a seed), "
+                "so each draw flies through its own air")  # fmt: skip
     if not sub.external_ins:
         return "the external INS is off (simulation.subsystems.external_ins = false): there is no sensor chain"
     if sub.fly_on_estimated_nav:
         return ("the aircraft flies on the external INS (simulation.subsystems.fly_on_estimated_nav = true), "
                 "so each draw's errors steer its own flight")  # fmt: skip
     return None
+
+
+def _turbulence_per_draw(scenario) -> bool:
+    """A ``[turbulence]`` section without a ``seed``: each draw flies its own air."""
+    turb = getattr(scenario, "turbulence", None)
+    return turb is not None and turb.seed is None
 
 
 def truth_mode(scenario, truth: str = "auto") -> tuple[str, str]:
