@@ -62,6 +62,8 @@ def _write_study(folder, n_draws, n_times, chunk):
         flags["crashed"] = rng.random(n) < 0.01
         flags["finished"][:] = True
         arrays = {f"var__{k}": rng.standard_normal((n, n_times, 3)) for k in VARIABLES}
+        flags["min_clearance_m"] = rng.uniform(0.0, 500.0, n)  # the per-draw summaries (montecarlo.SUMMARIES)
+        flags["gcas_activations"] = rng.integers(0, 3, n)
         np.savez(path(c), draw=np.arange(lo, hi), time_s=np.arange(n_times, dtype=np.float64),
                  **arrays, **{f"flag__{f}": v for f, v in flags.items()})  # fmt: skip
         del arrays

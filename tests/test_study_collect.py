@@ -39,8 +39,9 @@ def _write_chunks(folder, n_draws, chunk_size, n_times, variables, *, dtype=np.f
                 flags[f][i - lo] = True
                 if f == "nonfinite":
                     arrays[f"var__{variables[0]}"][i - lo, 3] = np.nan
+        summaries = {"min_clearance_m": rng.uniform(-5.0, 500.0, hi - lo), "gcas_activations": rng.integers(0, 4, hi - lo)}
         (np.savez_compressed if compressed else np.savez)(path(c), draw=draws, time_s=np.arange(n_times) * 0.5,
-                 **arrays, **{f"flag__{f}": v for f, v in flags.items()})  # fmt: skip
+                 **arrays, **{f"flag__{f}": v for f, v in {**flags, **summaries}.items()})  # fmt: skip
     return n_chunks, path
 
 
@@ -127,6 +128,9 @@ def test_collect_equals_numpy_and_the_in_memory_algorithm(tmp_path, block_bytes,
     assert [f["draw"] for f in r.failed] == sorted({i for i, _ in FAILED})
     assert r.failed[2] == dict(draw=10, seed=[7, 10], reasons=["crashed", "supervisor_warning"])
     np.testing.assert_array_equal(r.time_s, np.arange(13) * 0.5)
+    for k in mc.SUMMARIES:  # every draw's summary, failed draws included, in draw order
+        np.testing.assert_array_equal(r.summaries[k], np.concatenate([np.load(path(c))[f"flag__{k}"]
+                                                                      for c in range(n_chunks)]))  # fmt: skip
     assert np.isnan(raw["ins_pos_err_ned_m"][9, 3]).all()  # the nonfinite draw, left out
     for k in r.variables:
         h = raw[k].astype(np.float64)
