@@ -656,6 +656,26 @@ class WindConfig:
 
 
 @dataclass(frozen=True)
+class DispersionConfig:
+    """Per-draw dispersion of the initial truth (:func:`jaxnav.sim.disperse_initial`); absent section: none.
+
+    Each Monte Carlo draw i starts from the scenario's initial state displaced
+    by zero-mean normal offsets with these standard deviations, drawn from
+    (``montecarlo.seed``, i) only. A study of a dispersed scenario flies the
+    whole loop per draw (the truth differs from draw to draw).
+
+    Attributes:
+        position_std_m: (north, east, down) [m], each 0…10 km.
+        attitude_std_deg: (roll, pitch, yaw) [deg], each 0…30°.
+        speed_std_mps: along the body velocity [m/s], 0…50.
+    """
+
+    position_std_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    attitude_std_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    speed_std_mps: float = 0.0
+
+
+@dataclass(frozen=True)
 class TurbulenceConfig:
     """Continuous turbulence (MIL-F-8785C §3.7, :mod:`jaxnav.aircraft.wind`); absent section: none.
 
@@ -747,6 +767,8 @@ class Scenario:
         gps: :class:`GpsConfig` or ``None`` (no receiver).
         wind: :class:`WindConfig` or ``None`` (still air).
         turbulence: :class:`TurbulenceConfig` or ``None`` (no turbulence).
+        dispersions: :class:`DispersionConfig` or ``None`` (every draw starts
+            from the initial state).
     """
 
     name: str
@@ -763,6 +785,7 @@ class Scenario:
     gps: GpsConfig | None = None
     wind: WindConfig | None = None
     turbulence: TurbulenceConfig | None = None
+    dispersions: DispersionConfig | None = None
 
     # --- conversions to SI pytrees and objects -------------------------------------
 
@@ -915,6 +938,15 @@ class Scenario:
 
         s = self.initial_state_si()
         return NavState(s.lat_rad, s.lon_rad, s.alt_m, s.vel_ned_mps, s.C_bl)
+
+    def dispersion_std(self):
+        """(7,) float64 standard deviations of :func:`jaxnav.sim.disperse_initial` (N, E, D [m], roll, pitch,
+        yaw [rad], speed [m/s]), or None without a ``[dispersions]`` section."""
+        d = self.dispersions
+        if d is None:
+            return None
+        deg = math.pi / 180.0
+        return jnp.asarray([*d.position_std_m, *(a * deg for a in d.attitude_std_deg), d.speed_std_mps], jnp.float64)
 
     def ins_error_spec(self) -> InsInitialErrorSpec:
         """Initial INS errors in SI: positions [m], velocities [m/s], ψ = deg · π/180 [rad]."""
@@ -1496,6 +1528,12 @@ _WIND = _optional(_table(WindConfig, {
     "gust_start_s": _number(0.0, 1e6, "s"),
 }, check=_check_wind))
 
+_DISPERSIONS = _optional(_table(DispersionConfig, {
+    "position_std_m": _vec3(0.0, 1e4, "m"),
+    "attitude_std_deg": _vec3(0.0, 30.0, "deg"),
+    "speed_std_mps": _number(0.0, 50.0, "m/s"),
+}))
+
 _TURBULENCE = _optional(_table(TurbulenceConfig, {
     "model": _choice(TURBULENCE_MODELS),
     "severity": _choice(TURBULENCE_SEVERITIES),
@@ -1563,6 +1601,7 @@ _SCENARIO = _table(Scenario, {
     "gps": _GPS,
     "wind": _WIND,
     "turbulence": _TURBULENCE,
+    "dispersions": _DISPERSIONS,
 }, check=_check_scenario, finish=_finish_scenario)
 
 

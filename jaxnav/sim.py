@@ -405,6 +405,10 @@ class SimInit(NamedTuple):
         ins_error_std: (9,) its standard deviation.
         baro_spec: :class:`jaxnav.nav.baro.BaroErrorSpec` of the barometer
             (drawn per trajectory; used with ``SimConfig.baro_aiding``).
+        dispersion_std: (7,) standard deviations of the per-draw dispersion of
+            the initial truth (:func:`disperse_initial`): position north, east,
+            down [m], roll, pitch, yaw [rad], speed [m/s]; None: every draw
+            starts from ``aircraft``/``nav``.
     """
 
     aircraft: F16State
@@ -414,6 +418,44 @@ class SimInit(NamedTuple):
     ins_error_mean: jax.Array
     ins_error_std: jax.Array
     baro_spec: baro.BaroErrorSpec = None
+    dispersion_std: jax.Array = None
+
+
+def disperse_initial(init: SimInit, key, draw_index=0) -> SimInit:
+    """Draw ``draw_index``'s initial truth: the nominal start displaced by the draw's dispersion.
+
+    With z ~ N(0, I₇) from the draw's ``DrawKeys.dispersion`` (:data:`jaxnav.streams.DRAW_DISPERSION`)
+    and d = ``dispersion_std`` ⊙ z = (δN, δE, δD, δφ, δθ, δψ, δV):
+
+        l' = l + δN / (M(l) + h),   L' = L + δE / ((N(l) + h) cos l),   h' = h − δD
+        (φ', θ', ψ') = (φ + δφ, θ + δθ, ψ + δψ)      C_bl' = C(ψ', θ', φ')   (thesis (2.8))
+        v_b' = v_b (|v_b| + δV) / |v_b|,   v_L' = C_bl' v_b'
+
+    (M, N: the WGS-84 meridian and prime-vertical radii.) The body rates,
+    surfaces, engine and the held controls stay the nominal (trim) ones: a
+    dispersed draw starts slightly off its trim and the autopilot takes it
+    back, as a real flight starts from a state that is never exactly the
+    planned one. In a wind, v_b is the ground velocity in body axes, so a
+    heading dispersion turns the ground track and δV changes the airspeed by
+    about δV. A draw's dispersion depends on (key, i) only.
+
+    Returns:
+        ``init`` with the draw's ``aircraft`` and ``nav`` (itself when
+        ``dispersion_std`` is None).
+    """
+    if init.dispersion_std is None:
+        return init
+    z = jax.random.normal(streams.fan_out(key, draw_index).dispersion, (7,), dtype=_F)
+    d = _f(init.dispersion_std) * z
+    nav, ac = init.nav, init.aircraft
+    lat = nav.lat_rad + d[0] / (earth.meridian_radius_m(nav.lat_rad) + nav.alt_m)
+    lon = nav.lon_rad + d[1] / ((earth.prime_vertical_radius_m(nav.lat_rad) + nav.alt_m) * jnp.cos(nav.lat_rad))
+    e = rotations.dcm_to_euler(nav.C_bl)
+    C = rotations.euler_to_dcm(e.yaw_rad + d[5], e.pitch_rad + d[4], e.roll_rad + d[3])
+    speed = jnp.linalg.norm(ac.vel_b_mps)
+    vel_b = ac.vel_b_mps * ((speed + d[6]) / speed)
+    nav1 = NavState(lat, lon, nav.alt_m - d[2], C @ vel_b, C)
+    return init._replace(aircraft=ac._replace(vel_b_mps=vel_b), nav=nav1)
 
 
 class SimSetup(NamedTuple):
@@ -1398,9 +1440,14 @@ def simulate(config: SimConfig, params: SimParams, init: SimInit, key, draw_inde
             program. Rows past n_active repeat the state at row n_active;
             the intervals past it cost a skipped branch (:func:`_bounded_rows`).
 
+    With ``init.dispersion_std`` the draw starts from its own dispersed truth
+    (:func:`disperse_initial`), the external INS at that truth plus its drawn
+    initial error.
+
     Returns:
         :class:`RunResult`.
     """
+    init = disperse_initial(init, key, draw_index)
     inputs, ext0 = draw_inputs(init, key, draw_index)
     inputs = _with_turbulence_key(inputs, config, params, key, draw_index)
     s0 = init_sim_state(init, inputs, ext0, params, config)
@@ -1529,6 +1576,9 @@ def fly_truth(config: SimConfig, params: SimParams, init: SimInit, *, n_log: int
         :class:`Truth`.
     """
     cfg = truth_config(config)
+    if init.dispersion_std is not None:
+        raise ValueError("the truth depends on the draw when SimInit.dispersion_std is given (a dispersed initial "
+                         "state): fly every draw in the full loop (jaxnav.sim.simulate)")  # fmt: skip
     inputs, _ = draw_inputs(init, jax.random.key(0), 0)
     inputs = _with_turbulence_key(inputs, cfg, params, jax.random.key(0), 0)
     s0 = init_sim_state(init, inputs, init.nav, params, cfg)

@@ -26,6 +26,7 @@ DRAW_BARO_ERRORS          3  the barometer constants (sub-streams ``BARO_CONST_*
 DRAW_BARO_NOISE           4  the barometer white noise (sub-stream ``BARO_NOISE_WHITE``)
 DRAW_GPS_NOISE            5  the DGPS white position noise (then ``fold_in(·, epoch)``)
 DRAW_TURBULENCE           6  the continuous turbulence (sub-streams ``TURB_NOISE_*``)
+DRAW_DISPERSION           7  the initial-state dispersion of the truth (one (7,) normal)
 IMU_CONST_*              0…5 accel/gyro misalignment, scale factor, bias (one each)
 IMU_NOISE_*              0…6 accel/gyro white noise, Gauss–Markov and random-walk
                              drivers, and the stationary Gauss–Markov start
@@ -63,6 +64,7 @@ __all__ = [
     "DRAW_BARO_NOISE",
     "DRAW_GPS_NOISE",
     "DRAW_TURBULENCE",
+    "DRAW_DISPERSION",
     "IMU_CONST_ACCEL_MISALIGNMENT",
     "IMU_CONST_GYRO_MISALIGNMENT",
     "IMU_CONST_ACCEL_SCALE_FACTOR",
@@ -113,6 +115,8 @@ DRAW_GPS_NOISE = 5
 """Sub-key of the DGPS white position noise (epoch k: ``fold_in(·, k)``)."""
 DRAW_TURBULENCE = 6
 """Sub-key of the continuous turbulence (:func:`jaxnav.aircraft.wind.turbulence_step`)."""
+DRAW_DISPERSION = 7
+"""Sub-key of the initial-state dispersion (:func:`jaxnav.sim.disperse_initial`)."""
 
 # --- level 2a: the IMU error constants, fold_in(imu_errors_key, id) ------------------
 
@@ -212,6 +216,7 @@ class DrawKeys(NamedTuple):
         gps_noise: key of the DGPS noise (:data:`DRAW_GPS_NOISE`).
         turbulence: key of the continuous turbulence (:data:`DRAW_TURBULENCE`;
             equal to :func:`jaxnav.aircraft.wind.draw_turbulence_key`).
+        dispersion: key of the initial-state dispersion (:data:`DRAW_DISPERSION`).
     """
 
     imu_errors: jax.Array
@@ -221,6 +226,7 @@ class DrawKeys(NamedTuple):
     baro_noise: jax.Array
     gps_noise: jax.Array
     turbulence: jax.Array
+    dispersion: jax.Array
 
 
 def draw_key(master_key, draw_index) -> jax.Array:
@@ -258,6 +264,7 @@ def fan_out(master_key, draw_index) -> DrawKeys:
         baro_noise=sub(DRAW_BARO_NOISE),
         gps_noise=sub(DRAW_GPS_NOISE),
         turbulence=sub(DRAW_TURBULENCE),
+        dispersion=sub(DRAW_DISPERSION),
     )
 
 

@@ -14,9 +14,9 @@ other field that changes nothing, and on a listed field that does act.
 Two base scenarios between them switch every field on: the shipped
 ``simple_ins`` (Jacksboro terrain, fixed-step RK4, trimmed start) and a
 variant flying from a given state over flat terrain with the adaptive RK45,
-a DGPS receiver, a log-law wind with a profile table and a gust, and von
-Kármán turbulence (where the tolerances, the flat-terrain, wind and
-turbulence settings act).
+a DGPS receiver, a log-law wind with a profile table and a gust, von
+Kármán turbulence and dispersed initial states (where the tolerances, the
+flat-terrain, wind, turbulence and dispersion settings act).
 """
 
 from __future__ import annotations
@@ -111,6 +111,8 @@ def _candidates(path: str, value, hint) -> list:
             return [S.WindConfig(speed_mps=10.0, from_deg=90.0)]
         if "TurbulenceConfig" in text:
             return [S.TurbulenceConfig()]
+        if "DispersionConfig" in text:
+            return [S.DispersionConfig(position_std_m=(20.0, 20.0, 5.0))]
         if "GpsConfig" in text:
             return [S.GpsConfig(mode="dgps", rate_hz=1.0)]
         if "MeanStd3" in text:
@@ -218,6 +220,8 @@ def _bases():
                           profile=(S.WindLayer(500.0, 1.0, 2.0, 0.1), S.WindLayer(3000.0, 5.0, -3.0, 0.5)),
                           gust_amplitude_mps=(0.0, 2.0, -1.0), gust_length_m=150.0, gust_start_s=1.0),
         turbulence=S.TurbulenceConfig(model="von_karman", severity="light", W20_mps=5.0),
+        dispersions=S.DispersionConfig(position_std_m=(30.0, 30.0, 10.0), attitude_std_deg=(1.0, 0.5, 2.0),
+                                       speed_std_mps=3.0),
     )
     return {"simple_ins": a, "given start, flat, rk45, dgps": S.validate_scenario(b)}
 
@@ -260,7 +264,7 @@ def test_every_field_of_the_schema_acts(run0):
     # the walk covers the whole schema: every section of the file format is visited
     sections = {p.split(".")[0].split("[")[0] for p in paths}
     assert sections >= {"initial", "route", "terrain", "aircraft", "sensors", "initial_ins_errors", "gcas",
-                        "simulation", "montecarlo", "gps", "wind", "turbulence"}, sections
+                        "simulation", "montecarlo", "gps", "wind", "turbulence", "dispersions"}, sections
     assert len(paths) > 80, len(paths)
 
 

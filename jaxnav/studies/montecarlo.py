@@ -377,7 +377,7 @@ def identical_draws_reason(scenario) -> str | None:
         a sentence fragment ("the external INS is off (simulation.subsystems.external_ins = false)"), or None.
     """
     sub = scenario.simulation.subsystems
-    if _turbulence_per_draw(scenario):
+    if _turbulence_per_draw(scenario) or _dispersed(scenario):
         return None
     if not sub.external_ins:
         return "the external INS is off (simulation.subsystems.external_ins = false), so no draw has sensor errors"
@@ -410,14 +410,19 @@ def per_draw_truth_reason(scenario) -> str | None:
     supervisor) reads none of it unless the guidance and autopilot fly on the
     external INS (``simulation.subsystems.fly_on_estimated_nav``) or the
     turbulence is drawn per draw (a ``[turbulence]`` section without a
-    ``seed``: each draw flies its own air). A steady wind, a gust or a
-    turbulence of a fixed seed is the same for every draw. Without the
-    external INS there is no sensor chain to draw.
+    ``seed``: each draw flies its own air) or the initial state is dispersed
+    (a ``[dispersions]`` section, whatever its values: the compiled program
+    draws the start per draw). A steady wind, a gust or a turbulence of a
+    fixed seed is the same for every draw. Without the external INS there is
+    no sensor chain to draw.
 
     Returns:
         a sentence fragment, or None.
     """
     sub = scenario.simulation.subsystems
+    if getattr(scenario, "dispersions", None) is not None:
+        return ("the initial state is dispersed per draw (a [dispersions] section), "
+                "so each draw starts its own flight")  # fmt: skip
     if _turbulence_per_draw(scenario):
         return ("the turbulence is drawn per draw ([turbulence] without a seed), "
                 "so each draw flies through its own air")  # fmt: skip
@@ -427,6 +432,12 @@ def per_draw_truth_reason(scenario) -> str | None:
         return ("the aircraft flies on the external INS (simulation.subsystems.fly_on_estimated_nav = true), "
                 "so each draw's errors steer its own flight")  # fmt: skip
     return None
+
+
+def _dispersed(scenario) -> bool:
+    """A ``[dispersions]`` section with a non-zero standard deviation: each draw starts from its own state."""
+    d = getattr(scenario, "dispersions", None)
+    return d is not None and any(float(x) > 0.0 for x in (*d.position_std_m, *d.attitude_std_deg, d.speed_std_mps))
 
 
 def _turbulence_per_draw(scenario) -> bool:

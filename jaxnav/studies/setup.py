@@ -257,7 +257,7 @@ def closed_loop_setup(scenario, **config_overrides) -> SimSetup:
         turbulence_seed=None if turb is None else jnp.asarray(0 if turb.seed is None else turb.seed, jnp.int32),
         route_end_stop=jnp.asarray(sc.simulation.route_end == "stop"),
     )
-    init = SimInit(ac0, nav0, u0, sc.imu_spec(), mean, std, sc.baro_spec())
+    init = SimInit(ac0, nav0, u0, sc.imu_spec(), mean, std, sc.baro_spec(), sc.dispersion_std())
     return SimSetup(config, strongly_typed(params), strongly_typed(init))
 
 
