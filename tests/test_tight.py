@@ -540,6 +540,88 @@ def test_smoother_bad_inputs_are_named(draws):
         tt.run_tight_smoother(d, noise._replace(range_sigma_m=_f(-1.0)))
 
 
+# --- integrity: the innovation gate and RAIM exclusion ------------------------------------
+
+K_FAULT = 40  # the step starts at measurement epoch 40 (t_41)
+_gated = jax.jit(jax.vmap(lambda d, n: tt.run_tight_filter_gated(d, n), in_axes=(AX, None)))
+_raim = jax.jit(jax.vmap(lambda d: tt.raim_exclude(d, 2.0), in_axes=(AX,)))
+
+
+def _binomial_ok(count, n, p, k=5.0):
+    return abs(count - n * p) < k * np.sqrt(n * p * (1 - p))
+
+
+@pytest.fixture(scope="module")
+def faulted(draws):
+    """The draws with a 20 m (10 σ_ρ) step on one satellite per draw (drawn among those tracked at the onset)."""
+    tr = np.asarray(draws.tracked)[:, K_FAULT]
+    rng = np.random.default_rng(0)
+    sat = np.array([rng.choice(np.flatnonzero(row)) for row in tr])
+    t_f = float(draws.fusion.t_s[K_FAULT + 1])
+    return tt.with_fault(draws, jnp.asarray(sat), t_f, step_m=20.0), sat
+
+
+def test_gate_false_alarm_rate_is_the_design_value(draws):
+    """Fault-free: each tracked row fails its gate χ²₁(1 − 1e-3) with probability 1e-3 (≈ 250 000 rows of each kind,
+    within 5 binomial σ), ν²/C averages 1, and the gated filter stays consistent."""
+    res, gates = _gated(draws, tt.true_tight_noise(_tspec()))
+    tr = np.asarray(draws.tracked)
+    n = int(tr.sum())
+    n_sat = tr.shape[-1]
+    d2 = np.asarray(gates.normalized_innovation_sq)
+    for rej, part in ((gates.range_rejected, d2[..., :n_sat]), (gates.rate_rejected, d2[..., n_sat:])):
+        rej = np.asarray(rej)
+        assert not np.any(rej & ~tr)
+        assert _binomial_ok(int(rej.sum()), n, 1e-3), (int(rej.sum()), n)
+        assert abs(part[tr].mean() - 1.0) < 0.02
+    np.testing.assert_allclose(np.asarray(gates.threshold), 3.2905267314919255**2, rtol=1e-12)
+    ne = np.asarray(ig.nees(draws.truth_state, res.x, res.P))
+    assert abs(ne.mean() / tt.N_STATES - 1.0) < 0.04
+
+
+def test_gated_filter_rejects_a_20m_step_at_every_epoch_and_stays_consistent(draws, faulted):
+    """A 20 m step on one satellite: its range row fails the gate from the onset epoch on, at every epoch, in ≥ 99 %
+    of the 200 draws (measured: all of them); its rate row is untouched; the gated filter's NEES stays at 24
+    while the ungated filter's is biased far out of its bounds."""
+    fd, sat = faulted
+    noise = tt.true_tight_noise(_tspec())
+    res, gates = _gated(fd, noise)
+    d = np.arange(sat.size)
+    rej = np.asarray(gates.range_rejected)[d, :, sat]
+    assert np.mean(rej[:, K_FAULT:].all(axis=1)) >= 0.99
+    assert np.mean(rej[:, :K_FAULT]) < 5e-3  # before the onset: false alarms only
+    tr = np.asarray(fd.tracked)
+    assert _binomial_ok(int(np.asarray(gates.rate_rejected)[tr].sum()), int(tr.sum()), 1e-3)
+    ne = np.asarray(ig.nees(fd.truth_state, res.x, res.P))[:, K_FAULT + 1:]
+    lo, hi = ig.chi2_bounds(tt.N_STATES * sat.size, sat.size)
+    assert np.mean((ne.mean(0) > lo) & (ne.mean(0) < hi)) >= 0.85
+    assert abs(ne.mean() / tt.N_STATES - 1.0) < 0.05
+    plain = _run(fd, noise)
+    ne_plain = np.asarray(ig.nees(fd.truth_state, plain.x, plain.P))[:, K_FAULT + 1:]
+    assert ne_plain.mean() > 10.0 * tt.N_STATES
+    assert _gated._cache_size() == 1
+
+
+def test_raim_excludes_the_faulty_satellite_before_the_filter(draws, faulted):
+    """Snapshot RAIM on the same draws (σ = 2 m, P_FA = 1e-3): the faulty satellite is excluded at the onset epoch
+    or the next in ≥ 99 % of the 200 draws; false alarms before the onset at the design rate; the filter on the
+    RAIM-screened data keeps its error far below the unscreened filter's."""
+    fd, sat = faulted
+    dx, out = _raim(fd)
+    exc = np.asarray(out.excluded)
+    right = exc[:, K_FAULT:] == sat[:, None]
+    assert np.mean(right[:, :2].any(axis=1)) >= 0.99
+    det = np.asarray(out.detected)[:, :K_FAULT]
+    assert _binomial_ok(int(det.sum()), det.size, 1e-3)
+    assert np.all(np.asarray(dx.tracked)[np.arange(sat.size), K_FAULT:, sat][right] == False)  # noqa: E712
+    dx = dx._replace(fusion=dx.fusion._replace(t_s=fd.fusion.t_s))
+    noise = tt.true_tight_noise(_tspec())
+    e_x = np.asarray(dx.truth_state[:, K_FAULT + 1:, :2] - _run(dx, noise).x[:, K_FAULT + 1:, :2])
+    e_p = np.asarray(fd.truth_state[:, K_FAULT + 1:, :2] - _run(fd, noise).x[:, K_FAULT + 1:, :2])
+    rms = lambda e: np.sqrt(np.mean(np.sum(e**2, -1)))  # noqa: E731
+    assert rms(e_x) < 0.5 * rms(e_p), (rms(e_x), rms(e_p))
+
+
 # --- inputs --------------------------------------------------------------------------------
 
 

@@ -84,7 +84,7 @@ from jaxnav.estimation import smoother as _smoother
 from jaxnav.estimation import srkf
 from jaxnav.math import earth
 from jaxnav.math.rotations import skew
-from jaxnav.nav import error_model, gps, pseudorange, receiver
+from jaxnav.nav import error_model, gps, pseudorange, raim, receiver
 from jaxnav.nav.strapdown import NavState, nav_errors
 from jaxnav.nav.trajectory import Trajectory
 from jaxnav._config import f64 as _f64
@@ -106,6 +106,10 @@ __all__ = [
     "body_rate_at",
     "run_tight_filter",
     "run_tight_smoother",
+    "run_tight_filter_gated",
+    "GateResult",
+    "raim_exclude",
+    "with_fault",
     "true_tight_noise",
     "loose_fusion_data",
     "corrected_ins",
@@ -848,6 +852,51 @@ def _fusion_result(state0: srkf.SRKFState, x_h, S_h, nis, C_sqrt, mask) -> ig.Fu
     )
 
 
+class GateResult(NamedTuple):
+    """Per-measurement innovation gating of :func:`run_tight_filter_gated` (one draw; leading axes with ``vmap``).
+
+    Attributes:
+        range_rejected: (N, n_sat) bool, the pseudorange row of satellite i at t_{k+1} failed its gate.
+        rate_rejected: (N, n_sat) bool, the same for the pseudorange-rate row.
+        normalized_innovation_sq: (N, 2 n_sat) ν_j² / C_jj of every GNSS row before the gate (0 untracked).
+        threshold: () the gate χ²₁(1 − P_FA).
+    """
+
+    range_rejected: jax.Array
+    rate_rejected: jax.Array
+    normalized_innovation_sq: jax.Array
+    threshold: jax.Array
+
+
+def _gate(x_p, S_p, H_m, R_m, z_m, mask, threshold):
+    """Rows whose predicted innovation fails ν_j² / C_jj > threshold, C_jj = |H_j S⁻|² + |R_j|², masked out (GNSS rows)."""
+    nu = z_m - H_m @ x_p
+    c_jj = jnp.sum((H_m @ S_p) ** 2, axis=-1) + jnp.sum(R_m**2, axis=-1)
+    d2 = jnp.where(mask, nu**2 / c_jj, 0.0)
+    gnss = jnp.arange(mask.shape[0]) >= 1
+    rejected = mask & gnss & (d2 > threshold)
+    H2, R2, z2 = ig._masked(H_m, R_m, z_m, mask & ~rejected)
+    return H2, R2, z2, mask & ~rejected, rejected, d2
+
+
+def _run(data, noise, where, threshold):
+    model, xs = _prepare(where, data, noise)
+
+    def step(carry, xs_k):
+        x, S = carry
+        Phi, Gam, H_m, R_m, z_m, mask = _step_model(model, xs_k)
+        x_p, S_p = srkf._time_update(x, S, Phi, Gam)
+        if threshold is None:
+            rejected = d2 = jnp.zeros(mask.shape, _F)
+        else:
+            H_m, R_m, z_m, mask, rejected, d2 = _gate(x_p, S_p, H_m, R_m, z_m, mask, threshold)
+        x_n, S_n, inn = srkf._measurement_update(x_p, S_p, z_m, H_m, R_m)
+        return (x_n, S_n), (x_n, S_n, inn.nis, inn.C_sqrt, mask, rejected, d2)
+
+    _, (x_h, S_h, nis, C_sqrt, mask, rejected, d2) = jax.lax.scan(step, tuple(model.state0), xs)
+    return _fusion_result(model.state0, x_h, S_h, nis, C_sqrt, mask), rejected, d2
+
+
 def run_tight_filter(data: TightData, noise: TightNoise) -> ig.FusionResult:
     """Run the 24-state tightly coupled filter over one draw (one ``lax.scan`` in square-root form; vmap it over draws).
 
@@ -865,17 +914,89 @@ def run_tight_filter(data: TightData, noise: TightNoise) -> ig.FusionResult:
     Returns:
         :class:`jaxnav.estimation.ins_gps.FusionResult` with x (N+1, 24) and P (N+1, 24, 24).
     """
-    model, xs = _prepare("run_tight_filter", data, noise)
+    return _run(data, noise, "run_tight_filter", None)[0]
 
-    def step(carry, xs_k):
-        x, S = carry
-        Phi, Gam, H_m, R_m, z_m, mask = _step_model(model, xs_k)
-        x_p, S_p = srkf._time_update(x, S, Phi, Gam)
-        x_n, S_n, inn = srkf._measurement_update(x_p, S_p, z_m, H_m, R_m)
-        return (x_n, S_n), (x_n, S_n, inn.nis, inn.C_sqrt, mask)
 
-    _, (x_h, S_h, nis, C_sqrt, mask) = jax.lax.scan(step, tuple(model.state0), xs)
-    return _fusion_result(model.state0, x_h, S_h, nis, C_sqrt, mask)
+def run_tight_filter_gated(data: TightData, noise: TightNoise, *, p_fa: float = 1e-3
+                           ) -> tuple[ig.FusionResult, GateResult]:
+    """:func:`run_tight_filter` with an innovation χ² gate on every pseudorange and pseudorange-rate row.
+
+    After each time update, row j (a tracked satellite's range or rate) is tested on its predicted innovation
+    before it is used (Groves, 2nd ed., §17.3.1, innovation-based fault detection; Bar-Shalom, Li & Kirubarajan,
+    *Estimation with Applications to Tracking and Navigation*, 2001, §2.7 validation gate)::
+
+        ν_j = z_j − H_j x̂⁻,   C_jj = H_j P⁻ H_jᵀ + R_jj,   reject  ⇔  ν_j² / C_jj > χ²₁(1 − P_FA)
+
+    A rejected row is masked for that epoch (:func:`jaxnav.estimation.ins_gps._masked`), so the filter never
+    absorbs the measurement: a satellite with a step or ramp fault keeps failing its gate as long as the fault
+    stands out from C_jj. Without a fault each row fails with probability P_FA (ν_j ~ N(0, C_jj) in a
+    consistent filter). The barometer row is not gated. NIS and dof count the rows used.
+
+    Args:
+        data: :class:`TightData` of one draw.
+        noise: :class:`TightNoise`.
+        p_fa: the gate's false-alarm probability per row (static float in (0, 0.5)).
+
+    Returns:
+        ``(result, gates)``: the :class:`jaxnav.estimation.ins_gps.FusionResult` and the :class:`GateResult`.
+    """
+    if isinstance(p_fa, bool) or not isinstance(p_fa, (int, float)) or not 0.0 < float(p_fa) < 0.5:
+        raise ValueError(f"run_tight_filter_gated: p_fa must be a probability in (0, 0.5), got {p_fa!r}")
+    with jax.ensure_compile_time_eval():
+        thr = float(jax.scipy.special.ndtri(1.0 - 0.5 * float(p_fa))) ** 2
+    res, rejected, d2 = _run(data, noise, "run_tight_filter_gated", thr)
+    n_sat = data.rho_m.shape[-1]
+    gates = GateResult(range_rejected=rejected[:, 1:1 + n_sat], rate_rejected=rejected[:, 1 + n_sat:],
+                       normalized_innovation_sq=d2[:, 1:], threshold=jnp.asarray(thr, _F))
+    return res, gates
+
+
+def raim_exclude(data: TightData, sigma_m, *, p_fa: float = 1e-3, p_md: float = 1e-3
+                 ) -> tuple[TightData, raim.RaimResult]:
+    """Snapshot RAIM/FDE (:func:`jaxnav.nav.raim.raim_fde`) at every epoch, the excluded satellite untracked.
+
+        tracked'_k,i = tracked_k,i ∧ (i ≠ excluded_k)
+
+    each epoch's fix started at the INS position at t_{k+1}; the returned data go to :func:`run_tight_filter`
+    (the filter then never sees the excluded satellite's range or rate at that epoch).
+
+    Args:
+        data: :class:`TightData` of one draw.
+        sigma_m: pseudorange σ of the residual test [m] (scalar or (n_sat,)).
+        p_fa, p_md: the test's false-alarm and missed-detection probabilities (static floats).
+
+    Returns:
+        ``(data', raim_result)`` with ``raim_result`` a :class:`jaxnav.nav.raim.RaimResult` of N epochs.
+    """
+    if not isinstance(data, TightData) or data.rho_m.ndim != 2:
+        raise ValueError("raim_exclude: data must be a TightData of one draw (vmap over draws)")
+    ins_n = jax.tree_util.tree_map(lambda a: a[1:], data.fusion.nav)
+    x0 = jax.vmap(lambda nav: _ecef_pos_vel(nav)[0])(ins_n)
+    out = jax.vmap(lambda s, r, t, x: raim.raim_fde(s, r, t, x, sigma_m, p_fa=p_fa, p_md=p_md))(
+        data.sat_ecef_m, data.rho_m, data.tracked, x0)
+    n_sat = data.rho_m.shape[-1]
+    keep = jnp.arange(n_sat, dtype=jnp.int32)[None, :] != out.excluded[:, None]
+    return data._replace(tracked=data.tracked & keep), out
+
+
+def with_fault(data: TightData, sat_index, start_s, *, step_m=0.0, ramp_mps=0.0) -> TightData:
+    """The draw(s) with a step and/or ramp fault on one satellite's pseudorange from ``start_s`` on.
+
+        ρ_i(t_{k+1}) += β + β̇ (t_{k+1} − t_f),  ρ̇_i += β̇    for t_{k+1} ≥ t_f   (:func:`jaxnav.nav.raim.inject_fault`)
+
+    Args:
+        data: :class:`TightData`, one draw or a draw axis (shared ``fusion.t_s``).
+        sat_index: satellite index (int, or an integer array with a satellite per draw).
+        start_s: fault onset t_f on the filter's time axis [s].
+        step_m: step β [m].
+        ramp_mps: ramp β̇ [m/s].
+    """
+    if not isinstance(data, TightData):
+        raise ValueError(f"with_fault: data must be a TightData, got {type(data).__name__}")
+    t = data.fusion.t_s[1:]
+    rho, rate = raim.inject_fault(data.rho_m, t, sat_index, start_s, step_m=step_m, ramp_mps=ramp_mps,
+                                  rate_mps=data.rate_mps)
+    return data._replace(rho_m=rho, rate_mps=rate)
 
 
 def run_tight_smoother(data: TightData, noise: TightNoise, *,
