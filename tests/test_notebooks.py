@@ -23,6 +23,7 @@ NAMES = (
     "06_kalman_tuning",
     "07_trim_linearize",
     "08_allan_and_smoother",
+    "09_tight_coupling",
 )
 CELL_ID = re.compile(r"^[a-zA-Z0-9_-]{1,64}$")  # nbformat 4.5 cell id pattern
 
