@@ -90,7 +90,7 @@ DT_IMU_S = 0.04
 PER_EPOCH = 25  # 1 s epochs
 T0_GPS_S = 405504.0 + 3600.0  # one hour after the almanac's t_oa
 FUS_AX = ig.FusionData(None, 0, 0, 0, 0, 0)  # t_s shared by all draws
-AX = tt.TightData(FUS_AX, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+AX = tt.TightData(FUS_AX, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
 def _f(x):

@@ -22,7 +22,7 @@ T0_GPS_S = 405504.0 + 3600.0
 STRETCH = slice(30, 90)  # measurement epochs t_31 … t_90: 60 s with 3, then 2 satellites
 N_SMOOTH = 70  # epochs of the smoother tests: in `degraded` 30 s of full sky, 30 s with 3 and 10 s with 2 satellites
 FUS_AX = ig.FusionData(None, 0, 0, 0, 0, 0)
-AX = tt.TightData(FUS_AX, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+AX = tt.TightData(FUS_AX, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
 def _tspec():
@@ -77,7 +77,8 @@ def _first_epochs(draws, n):
                      truth_state=f.truth_state[:, : n + 1])
     per_step = {k: getattr(draws, k)[:, :n] for k in ("sat_ecef_m", "sat_vel_ecef_mps", "rho_m", "rate_mps",
                                                       "range_ins_m", "rate_ins_mps", "visible", "tracked",
-                                                      "acc_ecef_mps2", "omega_eb_buffer_ecef_radps")}
+                                                      "acc_ecef_mps2", "omega_eb_buffer_ecef_radps",
+                                                      "vel_buffer_ecef_mps")}
     return draws._replace(fusion=fus, clock_truth=draws.clock_truth[:, : n + 1], **per_step)
 
 
@@ -315,6 +316,11 @@ def test_lever_arm_rows_equal_the_jacobian_of_the_measurement_function(lever_dra
         J = jax.jacfwd(lambda x: tt.measurement_function(nav, sat, sv, x, lever, w))(jnp.zeros(tt.N_STATES))
         return tt.measurement_rows(nav, sat, sv, lever, w), J
 
+    @jax.jit
+    def both_lat(nav, sat, sv, w):
+        J = jax.jacfwd(lambda x: tt.measurement_function(nav, sat, sv, x, lever, w, LATENCY_S))(jnp.zeros(tt.N_STATES))
+        return tt.measurement_rows(nav, sat, sv, lever, w, LATENCY_S), J
+
     for k in (10, 21, 70):
         nav = jax.tree.map(lambda a: a[k + 1], d.fusion.nav)
         H, J = (np.asarray(a) for a in both(nav, d.sat_ecef_m[k], d.sat_vel_ecef_mps[k],
@@ -327,6 +333,13 @@ def test_lever_arm_rows_equal_the_jacobian_of_the_measurement_function(lever_dra
         assert np.all(np.linalg.norm(H[:n, 6:9], axis=1) <= np.linalg.norm(LEVER_B_M) + 1e-12)
         assert np.max(np.abs(H[:n, 6:9])) > 0.5
         np.testing.assert_allclose(H[:n, 6:9] @ c, 0.0, atol=1e-9)
+        # with the latency: the velocity columns of the range rows, −Δ u ᵀ C_ne (the prediction carried back by the
+        # INS velocity); the rows take the line of sight at the undelayed antenna (20 m away: 1e-6 relative)
+        H_l, J_l = (np.asarray(a) for a in both_lat(nav, d.sat_ecef_m[k], d.sat_vel_ecef_mps[k],
+                                                    d.omega_eb_buffer_ecef_radps[k, 0]))
+        np.testing.assert_allclose(H_l / scale, J_l / scale, rtol=0, atol=3e-6)
+        np.testing.assert_allclose(H_l[:n, 3:6], -LATENCY_S * H[:n, 0:3], rtol=0, atol=1e-12)
+        assert np.max(np.abs(J_l[:n, 3:6])) > 0.09
 
 
 def test_buffered_body_rate_is_the_truth_rate_interpolated_at_the_time_of_validity(lever_traj, lever_draws):
@@ -538,6 +551,42 @@ def test_smoother_bad_inputs_are_named(draws):
         tt.run_tight_smoother(draws, noise)
     with pytest.raises(ValueError, match="run_tight_smoother: noise.range_sigma_m"):
         tt.run_tight_smoother(d, noise._replace(range_sigma_m=_f(-1.0)))
+
+
+@pytest.mark.slow
+def test_likelihood_fit_recovers_lever_arm_and_latency_within_their_standard_errors():
+    """The innovation-likelihood fit (optax L-BFGS, BHHH standard errors) started at l = 0, Δ = T/20 on 20 draws of an
+    82 s flight that accelerates and decelerates (4 m/s²: the speed change separates Δ from the along-track lever
+    arm, which a constant speed leaves degenerate, Δ v ≡ l_x) and turns both ways: each of (l, Δ) within 3 standard
+    errors of the truth (2, 0.5, −1) m, 0.1 s, the errors small (l_y, l_z ≈ 1 cm, l_x ≈ 14 cm, Δ ≈ 0.6 ms: measured),
+    the fit a minimum of the likelihood, and the BHHH errors equal to those of the curvature (the Hessian by central
+    differences of the score, the information-matrix equality) within a factor 1.6 (20 draws)."""
+    start = tj.KinematicState(*(_f(x) for x in (0.6, 0.3, 1000.0, 200.0, 0.3, 0.0, 0.0)))
+    segs = (tj.straight(10.0) + tj.accelerate(4.0, 10.0) + tj.level_turn(0.08, 240.0, 16.0) + tj.accelerate(-4.0, 10.0)
+            + tj.level_turn(-0.08, 200.0, 16.0) + tj.straight(4.0))
+    traj = jax.jit(lambda s: tj.generate(s, segs, DT_IMU))(start)
+    d = tt.simulate_tight_draws(traj, _lspec(), jax.random.key(3), 20, PER_EPOCH, gps.default_almanac(), T0_GPS_S)
+    noise = tt.true_tight_noise(_tspec())  # the antenna at the IMU, no latency: the fit must find both
+    fit = tt.fit_lever_arm_latency(d, noise)
+    truth = np.array([*LEVER_B_M, LATENCY_S])
+    est = np.append(fit.lever_arm_b_m, fit.latency_s)
+    z = (est - truth) / fit.std_error
+    assert np.all(np.abs(z) < 3.0), (est, fit.std_error, z)
+    assert np.all(fit.std_error < np.array([0.3, 0.05, 0.05, 0.002])), fit.std_error
+    assert fit.nll < fit.history[0, -1] and fit.n_iter < 60
+    # the Hessian of L at the fit, by central differences of the summed score
+    grad = lambda th: np.asarray(jnp.sum(tt._lever_scores(jnp.asarray(th), d, noise)[1], axis=0))  # noqa: E731
+    H = np.zeros((4, 4))
+    for i in range(4):
+        h = np.zeros(4)
+        h[i] = 0.5 * fit.std_error[i]
+        H[:, i] = (grad(est + h) - grad(est - h)) / (2.0 * h[i])
+    H = 0.5 * (H + H.T)
+    assert np.all(np.linalg.eigvalsh(H) > 0)  # a minimum
+    se_h = np.sqrt(np.diag(np.linalg.inv(H)))
+    ratio = fit.std_error / se_h
+    assert np.all((ratio > 1 / 1.6) & (ratio < 1.6)), ratio
+    assert np.all(np.abs(est - truth) < 3.0 * se_h)
 
 
 # --- integrity: the innovation gate and RAIM exclusion ------------------------------------

@@ -34,8 +34,9 @@ the same names of :class:`TightNoise` model them; zero by default). The antenna 
 t_k was valid at t_k − Δ (the receiver time-tags it: the satellites are those of t_k − Δ and the clock
 states are the clock at the times of validity, spaced T like the epochs). The simulator takes the true
 antenna at t_k − Δ from the IMU-rate truth samples (cubic Hermite position, linear velocity and
-attitude). The filter predicts (:func:`predicted_measurements`), from the INS at t_k, its ECEF
-acceleration a_e and the body rate at the time of validity, ρ̂ = R + (R_a − R) + Δ u_aᵀ (v + ω_m × a) −
+attitude). The filter predicts (:func:`predicted_measurements`), from the INS at t_k, the mean ECEF
+acceleration over the latency window a_e = (v_e(t_k) − v_e(t_k − Δ))/Δ (a velocity buffer of the last epoch
+interval, ``TightData.vel_buffer_ecef_mps``, interpolated at t_k − Δ) and the body rate at the time of validity, ρ̂ = R + (R_a − R) + Δ u_aᵀ (v + ω_m × a) −
 ½ Δ² u_aᵀ a_e and ρ̂̇ = u_aᵀ (ṡ − v + Δ a_e − ω_v × a_v) + (Ṙ − u ᵀ(ṡ − v)) + Δ Δv_aᵀ (I − u_a u_aᵀ)
 (v + ω_m × a) / R_a, and H gains the attitude columns u_aᵀ C_ne [c×] (range) and
 (Δv_aᵀ (I − u_a u_aᵀ)/R_a + u_aᵀ [ω_v×]) C_ne [c×] (rate), c = Ĉ_bl l, from the true lever arm
@@ -45,7 +46,9 @@ t_k − j dt (j = 0 … m), and the filter interpolates it linearly at the time 
 and at the middle of the latency window, ω_m = ω(t_k − Δ/2) (the lever arm at t_k − Δ is a_v = a −
 Δ ω_m × a; :func:`body_rate_at`, hat-function weights: continuous and piecewise linear in Δ, no branch on
 its value), so a body rate that jumps within Δ before t_k (a roll's start or end) is followed. The INS
-error's own change over Δ (Δ δv, Δ δa: millimetres) is left out of H.
+velocity error carries the predicted antenna back with it: H's range rows gain the velocity columns
+−Δ u_aᵀ C_ne (Δ δv, 0.45 m at δv = 4.5 m/s, a free INS of a few minutes; the rate rows the matching
+−Δ Δv_aᵀ (I − u_a u_aᵀ) C_ne / R_a); the acceleration error's Δ δa (millimetres per second) is left out.
 The barometer row of :mod:`jaxnav.estimation.ins_gps` is kept. An untracked satellite's rows are
 zero with unit noise (:func:`jaxnav.estimation.ins_gps._masked`), so any number of satellites,
 including fewer than four, goes through one compiled program: with fewer than four the filter still
@@ -71,12 +74,14 @@ no fix (the rows masked) with fewer.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from jaxnav import streams
 from jaxnav.estimation import ins_gps as ig
@@ -110,6 +115,8 @@ __all__ = [
     "GateResult",
     "raim_exclude",
     "with_fault",
+    "LeverLatencyFit",
+    "fit_lever_arm_latency",
     "true_tight_noise",
     "loose_fusion_data",
     "corrected_ins",
@@ -172,12 +179,15 @@ class TightData(NamedTuple):
         tracked: (N, n_sat) bool, used by the receiver (visible, not in an outage, within the count limit).
         clock_truth: (N+1, 2) true clock bias [m] and drift [m/s] at t_k (with a latency: at the times of
             validity t_k − Δ, the times the clock enters the measurements; their spacing is T).
-        acc_ecef_mps2: (N, 3) the vehicle's ECEF acceleration at t_{k+1}, the velocity increment of the last
+        acc_ecef_mps2: (N, 3) the vehicle's ECEF acceleration at t_{k+1} (used with a zero latency), the velocity increment of the last
             IMU interval (v_e(t) − v_e(t − dt))/dt [m/s²] (module docstring).
         omega_eb_buffer_ecef_radps: (N, m + 1, 3) the body's angular rate relative to the earth in ECEF,
             C_eb ω_lb^b [rad/s], at the IMU samples t_{k+1} − j dt, j = 0 … m (m IMU samples per epoch; the
             buffer of the last epoch interval, newest first): the lever arm's velocity at the time of
             validity (:func:`body_rate_at`; the transport rate left out).
+        vel_buffer_ecef_mps: (N, m + 1, 3) the vehicle's ECEF velocity v_e at the same IMU samples t_{k+1} − j dt
+            (newest first) [m/s]: the filter takes the mean acceleration over the latency window,
+            (v_e(t) − v_e(t − Δ))/Δ, from it (v_e(t − Δ) interpolated linearly, :func:`body_rate_at`).
     """
 
     fusion: ig.FusionData
@@ -192,6 +202,7 @@ class TightData(NamedTuple):
     clock_truth: jax.Array
     acc_ecef_mps2: jax.Array
     omega_eb_buffer_ecef_radps: jax.Array
+    vel_buffer_ecef_mps: jax.Array
 
     @property
     def truth_state(self) -> jax.Array:
@@ -473,7 +484,8 @@ def simulate_tight_draw(draw_index, master_key, trajectory: Trajectory, spec: Ti
         _, v_prev, _, _, _ = sample(i - 1)
         _, v_now, _, _, _ = sample(i)
         w_buf = jax.vmap(lambda j: sample(j)[4])(i - jnp.arange(m + 1))
-        return (v_now - v_prev) / dt_imu, w_buf
+        v_buf = jax.vmap(lambda j: sample(j)[1])(i - jnp.arange(m + 1))
+        return (v_now - v_prev) / dt_imu, w_buf, v_buf
 
     def epoch(k, t, ins, clk):
         t_v = t - lat  # GPS time of validity
@@ -492,16 +504,16 @@ def simulate_tight_draw(draw_index, master_key, trajectory: Trajectory, spec: Ti
         # satellite ECEF velocities at their transmission times (the line-of-sight rate terms of H)
         sv = jax.vmap(lambda a, tau: jax.jvp(lambda tt: gps.satellite_positions_ecef_m(a, tt - tau)[0], (t_v,),
                                              (jnp.ones((), _F),))[1])(alm1, pr.transit_s)
-        acc, w = ins_side(k)
-        return pr.sat_ecef_m, sv, rho, rate, ri.range_m, ri.range_rate_mps, pr.mask, acc, w
+        acc, w, v_buf = ins_side(k)
+        return pr.sat_ecef_m, sv, rho, rate, ri.range_m, ri.range_rate_mps, pr.mask, acc, w, v_buf
 
-    sat, sv, rho, rate, rng_i, rate_i, vis, acc, w = jax.vmap(epoch)(ks, t_gps, ins_end, clocks)
+    sat, sv, rho, rate, rng_i, rate_i, vis, acc, w, v_buf = jax.vmap(epoch)(ks, t_gps, ins_end, clocks)
     clk0v = jnp.stack([clk0.bias_m, clk0.drift_mps])
     return TightData(
         fusion=fus, sat_ecef_m=sat, sat_vel_ecef_mps=sv, rho_m=rho, rate_mps=rate, range_ins_m=rng_i,
         rate_ins_mps=rate_i, visible=vis, tracked=tracking_mask(vis, max_satellites, outage),
         clock_truth=jnp.concatenate([clk0v[None], clocks], axis=0), acc_ecef_mps2=acc,
-        omega_eb_buffer_ecef_radps=w,
+        omega_eb_buffer_ecef_radps=w, vel_buffer_ecef_mps=v_buf,
     )
 
 
@@ -565,16 +577,17 @@ def _lever_or_zero(lever_arm_b_m, omega_eb_ecef_radps):
 
 
 def measurement_function(nav_ins: NavState, sat_ecef_m, sat_vel_ecef_mps, dx, lever_arm_b_m=None,
-                         omega_eb_ecef_radps=None) -> jax.Array:
+                         omega_eb_ecef_radps=None, latency_s=None) -> jax.Array:
     """The nonlinear map whose Jacobian at δx = 0 :func:`measurement_rows` gives (n_sat ranges, then n_sat rates).
 
         truth = INS ⊖ δx  (:func:`jaxnav.estimation.ins_gps.correct_ins`: l = l̂ − δp_N/(R_N + h), …,
                            C_bl = (I + [ψ×]) Ĉ_bl)
-        antenna: r_a = r + C_ne C_bl l,  v_a = v_e + ω_eb × (C_ne C_bl l)
+        antenna: r_a = r + C_ne C_bl l − Δ v_e,  v_a = v_e + ω_eb × (C_ne C_bl l)
         h_ρ,i(δx) = |s_i − r_a(truth)| + b − |s_i − r_a(INS)|
         h_ρ̇,i(δx) = u_i(truth)ᵀ (ṡ_i − v_a(truth)) + d − u_i(INS)ᵀ (ṡ_i − v_a(INS))
 
-    with r the geodetic → ECEF map, v_e = C_ne v_NED, u_i the unit vector antenna → satellite, the
+    with r the geodetic → ECEF map, v_e = C_ne v_NED, Δ the latency (the antenna carried back to the time of
+    validity by each solution's own velocity), u_i the unit vector antenna → satellite, the
     satellites held fixed (the geometric part of the simulator's model without the light-time and
     earth-rotation derivatives), and C_ne of the lever arm and ω_eb held at the INS's (the change of the
     rotated lever arm with the position error, |l|/R_E ≈ 4e-7 per metre, left out).
@@ -585,19 +598,21 @@ def measurement_function(nav_ins: NavState, sat_ecef_m, sat_vel_ecef_mps, dx, le
         dx: (24,) error state.
         lever_arm_b_m: (3,) antenna lever arm in body axes [m] (None: zero).
         omega_eb_ecef_radps: (3,) body rate relative to the earth, ECEF axes [rad/s] (None: zero).
+        latency_s: () the latency Δ [s] (None: zero).
 
     Returns:
         (2 n_sat,) predicted z.
     """
     dx = _f64(dx)
     lever, w = _lever_or_zero(lever_arm_b_m, omega_eb_ecef_radps)
+    lat = jnp.zeros((), _F) if latency_s is None else _f64(latency_s)
     C_ne = earth.C_en(nav_ins.lat_rad, nav_ins.lon_rad).T
     truth = error_model.perturb_nav(nav_ins, -dx[:9])
 
     def ant(nav):
         r, v = _ecef_pos_vel(nav)
         a = C_ne @ (nav.C_bl @ lever)
-        d = _f64(sat_ecef_m) - (r + a)
+        d = _f64(sat_ecef_m) - (r + a - lat * v)
         R = jnp.linalg.norm(d, axis=-1)
         return R, jnp.sum(d / R[:, None] * (_f64(sat_vel_ecef_mps) - (v + jnp.cross(w, a))), -1)
 
@@ -607,12 +622,18 @@ def measurement_function(nav_ins: NavState, sat_ecef_m, sat_vel_ecef_mps, dx, le
 
 
 def measurement_rows(nav_ins: NavState, sat_ecef_m, sat_vel_ecef_mps, lever_arm_b_m=None,
-                     omega_eb_ecef_radps=None) -> jax.Array:
+                     omega_eb_ecef_radps=None, latency_s=None) -> jax.Array:
     """H (2 n_sat, 24): the pseudorange rows, then the pseudorange-rate rows (module docstring).
 
-        H_ρ,i  = [u_iᵀ C_ne,  0,  u_iᵀ C_ne [c×],  0, …,  1,  0]
+        H_ρ,i  = [u_iᵀ C_ne,  −Δ u_iᵀ C_ne,  u_iᵀ C_ne [c×],  0, …,  1,  0]
         H_ρ̇,i  = [Δv_iᵀ (I − u_i u_iᵀ) C_ne / R_i + u_iᵀ (∂C_ne/∂l v δl/δp_N, ∂C_ne/∂L v δL/δp_E, 0),
-                  u_iᵀ C_ne,  (Δv_iᵀ (I − u_i u_iᵀ) / R_i + u_iᵀ [ω_eb×]) C_ne [c×],  0, …,  0,  1]
+                  u_iᵀ C_ne − Δ Δv_iᵀ (I − u_i u_iᵀ) C_ne / R_i,  (Δv_iᵀ (I − u_i u_iᵀ) / R_i + u_iᵀ [ω_eb×]) C_ne [c×],
+                  0, …,  0,  1]
+
+    The latency's velocity columns: the antenna at the time of validity is predicted as r_a − Δ v_e, so an INS
+    velocity error δv moves the prediction by −Δ C_ne δv (0.45 m at δv = 4.5 m/s and Δ = 0.1 s, the free INS of
+    a few minutes); the change of the velocity over Δ with the INS's acceleration error, Δ δa, is left out
+    (millimetres per second).
 
     with c = Ĉ_bl l the lever arm in NED, u_i, R_i and Δv_i = ṡ_i − v_e − ω_eb × C_ne c at the INS's antenna
     (zero lever arm: the IMU). The attitude columns: the true lever arm is C_ne (I + [ψ×]) c = C_ne (c −
@@ -626,11 +647,13 @@ def measurement_rows(nav_ins: NavState, sat_ecef_m, sat_vel_ecef_mps, lever_arm_
         sat_ecef_m: (n_sat, 3); sat_vel_ecef_mps: (n_sat, 3).
         lever_arm_b_m: (3,) antenna lever arm in body axes [m] (None: zero).
         omega_eb_ecef_radps: (3,) body rate relative to the earth, ECEF axes [rad/s] (None: zero).
+        latency_s: () the latency Δ [s] (None: zero).
 
     Returns:
         (2 n_sat, 24).
     """
     lever, w = _lever_or_zero(lever_arm_b_m, omega_eb_ecef_radps)
+    lat = jnp.zeros((), _F) if latency_s is None else _f64(latency_s)
     u, R, dv, _, C_ne = _antenna_los(nav_ins, sat_ecef_m, sat_vel_ecef_mps, lever, w)
     n_sat = u.shape[0]
     scale = earth.north_east_m_per_rad(nav_ins.lat_rad, nav_ins.alt_m)
@@ -642,11 +665,12 @@ def measurement_rows(nav_ins: NavState, sat_ecef_m, sat_vel_ecef_mps, lever_arm_
     lever_att = C_ne @ skew(nav_ins.C_bl @ lever)  # −∂(true lever arm, ECEF)/∂ψ
     H = jnp.zeros((2 * n_sat, N_STATES), _F)
     H = H.at[:n_sat, ig.POS].set(u @ C_ne)
+    H = H.at[:n_sat, ig.VEL].set(-lat * (u @ C_ne))
     H = H.at[:n_sat, ig.ATT].set(u @ lever_att)
     H = H.at[:n_sat, CLOCK_BIAS].set(1.0)
     perp = dv - jnp.sum(u * dv, -1)[:, None] * u  # (I − u uᵀ) Δv
     H = H.at[n_sat:, ig.POS].set((perp / R[:, None]) @ C_ne - u @ dve_dp)
-    H = H.at[n_sat:, ig.VEL].set(u @ C_ne)
+    H = H.at[n_sat:, ig.VEL].set(u @ C_ne - lat * ((perp / R[:, None]) @ C_ne))
     H = H.at[n_sat:, ig.ATT].set((perp / R[:, None] + u @ skew(w)) @ lever_att)
     H = H.at[n_sat:, CLOCK_DRIFT].set(1.0)
     return H
@@ -697,7 +721,10 @@ def predicted_measurements(nav_ins: NavState, sat_ecef_m, sat_vel_ecef_mps, acc_
     Args:
         nav_ins: INS :class:`NavState` at t.
         sat_ecef_m, sat_vel_ecef_mps: (n_sat, 3) satellites of the time of validity [m], [m/s].
-        acc_ecef_mps2: (3,) the vehicle's ECEF acceleration at t [m/s²].
+        acc_ecef_mps2: (3,) the vehicle's mean ECEF acceleration over the latency window, (v_e(t) − v_e(t − Δ))/Δ
+            [m/s²] (the filter takes it from the velocity buffer of :class:`TightData`: with the acceleration of the
+            last IMU interval instead, its change through a roll-in, 0.4 m/s² here, biases a fitted vertical lever
+            arm by 6 cm).
         omega_eb_buffer_ecef_radps: (M, 3) body rates C_eb ω_lb^b at t − j dt, newest first [rad/s].
         buffer_dt_s: () the buffer's spacing dt [s].
         range_ins_m, rate_ins_mps: (n_sat,) the simulator-model R_i, Ṙ_i from the INS at t.
@@ -778,6 +805,9 @@ def _prepare(where: str, data, noise) -> tuple[_Model, tuple]:
     if len(buf_shape) != 3 or buf_shape[0] != N or buf_shape[1] < 2 or buf_shape[2] != 3:
         raise ValueError(f"{where}: data.omega_eb_buffer_ecef_radps must have shape ({N}, m + 1, 3) with m >= 1 "
                          f"IMU samples per epoch, got {buf_shape}")
+    if np.shape(data.vel_buffer_ecef_mps) != buf_shape:
+        raise ValueError(f"{where}: data.vel_buffer_ecef_mps must have the shape of omega_eb_buffer_ecef_radps, "
+                         f"{buf_shape}, got {np.shape(data.vel_buffer_ecef_mps)}")
     fus = data.fusion
     dt = fus.t_s[1] - fus.t_s[0]
     c_lat, c_dt = _concrete(noise.latency_s), _concrete(dt)
@@ -803,7 +833,7 @@ def _prepare(where: str, data, noise) -> tuple[_Model, tuple]:
     navs_next = jax.tree_util.tree_map(lambda a: a[1:], fus.nav)
     xs = (navs, fus.means, navs_next, fus.z[:, 3], fus.mask[:, 3], data.sat_ecef_m, data.sat_vel_ecef_mps,
           data.rho_m, data.rate_mps, data.range_ins_m, data.rate_ins_mps, data.tracked,
-          data.acc_ecef_mps2, data.omega_eb_buffer_ecef_radps)
+          data.acc_ecef_mps2, data.omega_eb_buffer_ecef_radps, data.vel_buffer_ecef_mps)
     return model, xs
 
 
@@ -820,13 +850,18 @@ def _step_model(model: _Model, xs):
     with the rows of the absent barometer and the untracked satellites zero with unit noise
     (:func:`jaxnav.estimation.ins_gps._masked`).
     """
-    nav, means, nav_n, z_baro, m_baro, sat, sv, rho, rate, rng_i, rate_i, tr, acc, w_buf = xs
+    nav, means, nav_n, z_baro, m_baro, sat, sv, rho, rate, rng_i, rate_i, tr, acc, w_buf, v_buf = xs
     w = body_rate_at(w_buf, model.imu_dt, model.latency_s)
+    # the mean acceleration over the latency window, (v(t) − v(t − Δ))/Δ (Δ → 0: the last IMU interval's)
+    lat = model.latency_s
+    pos = lat > 0.0
+    acc = jnp.where(pos, (v_buf[0] - body_rate_at(v_buf, model.imu_dt, lat)) / jnp.where(pos, lat, 1.0), acc)
     F, G = ig.error_dynamics_22(nav, means)
     Phi22, Gam22 = ig.discretize_22(F, G, model.psd, model.dt)
     Phi = jax.scipy.linalg.block_diag(Phi22, model.Phi_clk)
     Gam = jax.scipy.linalg.block_diag(Gam22, model.L_clk)
-    H = jnp.concatenate([model.H_baro, measurement_rows(nav_n, sat, sv, model.lever_arm_b_m, w)], axis=0)
+    H = jnp.concatenate([model.H_baro, measurement_rows(nav_n, sat, sv, model.lever_arm_b_m, w, model.latency_s)],
+                        axis=0)
     rho_hat, rate_hat = predicted_measurements(nav_n, sat, sv, acc, w_buf, model.imu_dt, rng_i, rate_i,
                                                model.lever_arm_b_m, model.latency_s)
     z = jnp.concatenate([z_baro[None], rho - rho_hat, rate - rate_hat])
@@ -1050,6 +1085,130 @@ def run_tight_smoother(data: TightData, noise: TightNoise, *,
         S=S_s,
     )
     return filtered, smoothed
+
+
+class LeverLatencyFit(NamedTuple):
+    """Maximum-likelihood antenna lever arm and latency (:func:`fit_lever_arm_latency`).
+
+    Attributes:
+        lever_arm_b_m: (3,) the fitted lever arm, body axes [m].
+        latency_s: () the fitted latency [s].
+        std_error: (4,) standard errors of (l_x, l_y, l_z [m], Δ [s]) from the BHHH information Σ_d s_d s_dᵀ.
+        covariance: (4, 4) its inverse, the parameters' covariance.
+        nll: () −Σ_d ln p(ν_d) at the fit.
+        n_iter: iterations taken.
+        history: (n_iter + 1, 5) θ and the NLL −Σ ln p at the start of each iteration and at the fit.
+    """
+
+    lever_arm_b_m: np.ndarray
+    latency_s: float
+    std_error: np.ndarray
+    covariance: np.ndarray
+    nll: float
+    n_iter: int
+    history: np.ndarray
+
+
+def _lever_nll_per_draw(theta, data, noise):
+    nz = noise._replace(lever_arm_b_m=theta[:3], latency_s=theta[3])
+    return -jnp.sum(_run(data, nz, "fit_lever_arm_latency", None)[0].log_likelihood)
+
+
+_LEVER_AX = TightData(ig.FusionData(None, 0, 0, 0, 0, 0), 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def _theta_of(phi, T):
+    """(l, Δ) from the unconstrained φ: Δ = T · sigmoid(φ₃), so 0 < Δ < T."""
+    return jnp.concatenate([phi[:3], T * jax.nn.sigmoid(phi[3:])])
+
+
+def _total_nll(phi, data, noise, T, scale):
+    theta = _theta_of(phi, T)
+    return jnp.sum(jax.vmap(_lever_nll_per_draw, in_axes=(None, _LEVER_AX, None))(theta, data, noise)) / scale
+
+
+@functools.partial(jax.jit, static_argnames=("opt",))
+def _lbfgs_step(phi, state, data, noise, T, scale, opt):
+    fn = lambda p: _total_nll(p, data, noise, T, scale)  # noqa: E731
+    # optax mixes int32 counters with int64 indices: its update is traced with the standard promotion rules
+    with jax.numpy_dtype_promotion("standard"):
+        value, grad = optax.value_and_grad_from_state(fn)(phi, state=state)
+        updates, state = opt.update(grad, state, phi, value=value, grad=grad, value_fn=fn)
+        return optax.apply_updates(phi, updates), state, value, grad
+
+
+@jax.jit
+def _lever_scores(theta, data, noise):
+    v, s = jax.vmap(jax.value_and_grad(_lever_nll_per_draw), in_axes=(None, _LEVER_AX, None))(theta, data, noise)
+    return jnp.sum(v), s
+
+
+def fit_lever_arm_latency(data: TightData, noise: TightNoise, *, lever0_b_m=None, latency0_s=None, n_iter: int = 60,
+                          tol: float = 1e-3) -> LeverLatencyFit:
+    """Fit the antenna lever arm and the latency by the innovation likelihood of the tight filter over draws.
+
+        θ = (l_x, l_y, l_z, Δ),   L(θ) = −Σ_d Σ_k ln N(ν_{d,k}; 0, C_{d,k}(θ))   (:func:`run_tight_filter`)
+
+    minimised by ``optax.lbfgs`` (with its zoom line search) in φ = (l, logit(Δ/T)), which keeps 0 < Δ < T, on
+    L / (D N), until the BHHH step length gᵀ B⁻¹ g (in units of the standard errors², below) is under ``tol``.
+    The standard errors are √diag B⁻¹ at the fit with the per-draw scores s_d = ∇_θ L_d (one reverse pass,
+    vmapped over the draws) and B = Σ_d s_d s_dᵀ, the outer-product estimate of the information (Berndt, Hall,
+    Hall & Hausman, *Ann. Econ. Soc. Meas.* 3(4), 1974; as the BHHH fit of :mod:`jaxnav.studies.tuning`);
+    they assume independent draws and a filter that is otherwise right (``noise`` apart from the lever arm
+    and the latency).
+
+    Args:
+        data: :class:`TightData` with a leading draw axis (shared ``fusion.t_s``); data of a manoeuvring flight
+            (turns make the lever arm observable, speed the latency).
+        noise: :class:`TightNoise` of the filter (its lever arm and latency are replaced by θ).
+        lever0_b_m: (3,) start [m] (default zero).
+        latency0_s: start in (0, T) [s] (default T/20).
+        n_iter: the most L-BFGS iterations (int ≥ 1).
+        tol: stop when gᵀ B⁻¹ g < tol (> 0).
+
+    Returns:
+        :class:`LeverLatencyFit`.
+    """
+    where = "fit_lever_arm_latency"
+    if not isinstance(data, TightData) or np.ndim(data.rho_m) != 3:
+        raise ValueError(f"{where}: data must be a TightData with a draw axis, rho_m (D, N, n_sat); got "
+                         f"{type(data).__name__} {np.shape(getattr(data, 'rho_m', None))}")
+    if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 1:
+        raise ValueError(f"{where}: n_iter must be an int >= 1, got {n_iter!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0:
+        raise ValueError(f"{where}: tol must be a number > 0, got {tol!r}")
+    lever0 = np.zeros(3) if lever0_b_m is None else np.asarray(lever0_b_m, np.float64)
+    if lever0.shape != (3,) or not np.all(np.isfinite(lever0)):
+        raise ValueError(f"{where}: lever0_b_m must be 3 finite numbers [m], got {lever0_b_m!r}")
+    T = float(data.fusion.t_s[1] - data.fusion.t_s[0])
+    lat0 = T / 20.0 if latency0_s is None else latency0_s
+    if isinstance(lat0, bool) or not isinstance(lat0, (int, float)) or not 0.0 < float(lat0) < T:
+        raise ValueError(f"{where}: latency0_s must be in (0, {T!r}) s (the epoch interval), got {latency0_s!r}")
+    noise = _check_noise(where, noise)
+    D, N = np.shape(data.rho_m)[:2]
+    scale = float(D * N)
+    opt = optax.lbfgs()
+    phi = jnp.asarray(np.concatenate([lever0, [math.log(lat0 / (T - lat0))]]))
+    with jax.numpy_dtype_promotion("standard"):
+        state = opt.init(phi)
+    history = []
+    it = 0
+    for it in range(1, n_iter + 1):
+        phi_new, state, value, _ = _lbfgs_step(phi, state, data, noise, T, scale, opt)
+        history.append(np.append(np.asarray(_theta_of(phi, T)), float(value) * scale))
+        phi = phi_new
+        if it % 5 == 0 or it == n_iter:
+            v, s = _lever_scores(_theta_of(phi, T), data, noise)
+            g = jnp.sum(s, axis=0)
+            if float(g @ jnp.linalg.solve(s.T @ s, g)) < tol:
+                break
+    theta = _theta_of(phi, T)
+    value, s = _lever_scores(theta, data, noise)
+    history.append(np.append(np.asarray(theta), float(value)))
+    cov = np.linalg.inv(np.asarray(s.T @ s))
+    return LeverLatencyFit(lever_arm_b_m=np.asarray(theta[:3]), latency_s=float(theta[3]),
+                           std_error=np.sqrt(np.diag(cov)), covariance=cov, nll=float(value), n_iter=it,
+                           history=np.asarray(history))
 
 
 def corrected_ins(data: TightData, result: ig.FusionResult) -> NavState:
