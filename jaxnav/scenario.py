@@ -136,6 +136,8 @@ __all__ = [
     "SOLVERS",
     "TERRAIN_CHOICES",
     "GPS_MODES",
+    "GPS_COUPLINGS",
+    "GPS_CLOCKS",
     "AERO_OUTPUTS",
     "NAV_OUTPUTS",
     "load_scenario",
@@ -156,6 +158,8 @@ ROUTE_ENDS = ("hold", "stop")
 TERRAIN_CHOICES = ("jacksboro", "vancouver", "flat")
 #: Receiver kinds accepted in ``gps.mode`` (thesis App. B §7.4).
 GPS_MODES = ("gps", "dgps")
+GPS_COUPLINGS = ("loose", "tight")
+GPS_CLOCKS = ("tcxo", "ocxo")  # the keys of jaxnav.nav.receiver.CLOCK_PRESETS (tests/test_scenario.py checks)
 #: Near-ground wind laws accepted in ``wind.law`` (:class:`WindConfig`).
 WIND_LAWS = ("uniform", "log", "power")
 #: Turbulence models accepted in ``turbulence.model``.
@@ -585,10 +589,30 @@ class GpsConfig:
     Attributes:
         mode: ``"gps"`` (civilian, with Selective Availability) or ``"dgps"``.
         rate_hz: measurement rate [Hz], (0, 100].
+        coupling: how the fusion study's filter takes the receiver (:func:`jaxnav.studies.fusion.setup_from_scenario`):
+            ``"loose"`` (the 22-state filter with the DGPS position fix, thesis App. B §6.4) or ``"tight"`` (the
+            24-state filter of :mod:`jaxnav.estimation.tight` with every tracked satellite's pseudorange and rate;
+            needs ``mode = "dgps"``). The fields below act with ``"tight"``.
+        clock: receiver oscillator, a key of :data:`jaxnav.nav.receiver.CLOCK_PRESETS` (``"tcxo"``, ``"ocxo"``).
+        range_sigma_m: white pseudorange error σ after the differential corrections [m], (0, 100].
+        rate_sigma_mps: white pseudorange-rate error σ [m/s], (0, 10].
+        mask_deg: elevation mask [deg], 0…60.
+        lever_arm_b_m: GNSS antenna position from the IMU in body axes [m], each within ±50.
+        latency_s: delay of each measurement after its time of validity [s], 0 … 1/``rate_hz``.
+        start_time_of_week_s: GPS time of week at t = 0 [s], 0…604800 (the satellites' positions in the
+            shipped almanac; its reference time is 405504 s).
     """
 
     mode: str = "dgps"
     rate_hz: float = 1.0
+    coupling: str = "loose"
+    clock: str = "tcxo"
+    range_sigma_m: float = 2.0
+    rate_sigma_mps: float = 0.05
+    mask_deg: float = 10.0
+    lever_arm_b_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    latency_s: float = 0.0
+    start_time_of_week_s: float = 409104.0
 
 
 @dataclass(frozen=True)
@@ -1511,7 +1535,28 @@ _MONTECARLO = _table(MonteCarloConfig, {
     "decimation": _integer(1, 10**9),
 })
 
-_GPS = _optional(_table(GpsConfig, {"mode": _choice(GPS_MODES), "rate_hz": _number(0.0, 100.0, "Hz", lo_open=True)}))
+def _check_gps(g: GpsConfig):
+    out = []
+    if g.coupling == "tight" and g.mode != "dgps":
+        out.append(("coupling", f"'tight' needs mode = 'dgps' (the tight filter has no Selective Availability states); "
+                                f"got mode = {g.mode!r}"))
+    if g.latency_s > 1.0 / g.rate_hz * (1.0 + 1e-12):
+        out.append(("latency_s", f"got {g.latency_s!r}; allowed: 0 … 1/rate_hz = {1.0 / g.rate_hz!r} s (one epoch)"))
+    return out
+
+
+_GPS = _optional(_table(GpsConfig, {
+    "mode": _choice(GPS_MODES),
+    "rate_hz": _number(0.0, 100.0, "Hz", lo_open=True),
+    "coupling": _choice(GPS_COUPLINGS),
+    "clock": _choice(GPS_CLOCKS),
+    "range_sigma_m": _number(0.0, 100.0, "m", lo_open=True),
+    "rate_sigma_mps": _number(0.0, 10.0, "m/s", lo_open=True),
+    "mask_deg": _number(0.0, 60.0, "deg"),
+    "lever_arm_b_m": _vec3(-50.0, 50.0, "m"),
+    "latency_s": _number(0.0, 1.0, "s"),
+    "start_time_of_week_s": _number(0.0, 604800.0, "s"),
+}, check=_check_gps))
 
 
 _WIND_LAYER = _table(WindLayer, {

@@ -7,14 +7,15 @@ with the scenario changes: the closed loop's kernel inputs
 (:func:`jaxnav.studies.setup.closed_loop_setup`), the flight time, the arrays a run
 writes (:func:`jaxnav.export.output_arrays`), the Monte Carlo study plan
 (:func:`jaxnav.studies.montecarlo.study_plan`) or the fusion study's GPS epochs
-(:func:`jaxnav.studies.fusion.gps_epochs`). A field that changes none of them
+(:func:`jaxnav.studies.fusion.gps_epochs`) and its tight-coupling settings
+(:func:`jaxnav.studies.fusion.tight_settings`). A field that changes none of them
 is metadata and must be listed in :data:`METADATA`; the walk fails on any
 other field that changes nothing, and on a listed field that does act.
 
 Two base scenarios between them switch every field on: the shipped
 ``simple_ins`` (Jacksboro terrain, fixed-step RK4, trimmed start) and a
 variant flying from a given state over flat terrain with the adaptive RK45,
-a DGPS receiver, a log-law wind with a profile table and a gust, von
+a tightly coupled DGPS receiver with an antenna lever arm and a latency, a log-law wind with a profile table and a gust, von
 Kármán turbulence and dispersed initial states, c.g. and wind (where the
 tolerances, the flat-terrain, wind, turbulence and dispersion settings act).
 """
@@ -79,6 +80,10 @@ def _candidates(path: str, value, hint) -> list:
         return [p for p in imu_mod.PRESETS if p != value]
     if leaf == "mode":
         return [m for m in S.GPS_MODES if m != value]
+    if leaf == "coupling":
+        return [m for m in S.GPS_COUPLINGS if m != value]
+    if leaf == "clock":
+        return [m for m in S.GPS_CLOCKS if m != value]
     if leaf == "start":
         return [m for m in S.INITIAL_STARTS if m != value]
     if leaf == "route_end":
@@ -203,6 +208,7 @@ def _effects(sc, run0) -> dict:
         out["gps epochs"] = fusion.gps_epochs(sc)
     except ValueError as exc:
         out["gps epochs"] = f"refused: {exc}"
+    out["tight coupling"] = repr(fusion.tight_settings(sc))
     return out
 
 
@@ -214,7 +220,7 @@ def _bases():
                                     body_rates_degps=(0.5, 1.0, 0.2), power_percent=40.0),
         terrain=S.TerrainConfig(name="flat", flat_height_m=100.0, flat_bounds_deg=(30.0, 40.0, -90.0, -80.0)),
         simulation=dataclasses.replace(a.simulation, solver="rk45"),
-        gps=S.GpsConfig(mode="dgps", rate_hz=1.0),
+        gps=S.GpsConfig(mode="dgps", rate_hz=1.0, coupling="tight", lever_arm_b_m=(2.0, 0.5, -1.0), latency_s=0.1),
         montecarlo=dataclasses.replace(a.montecarlo, chunk_size=128),
         wind=S.WindConfig(speed_mps=8.0, from_deg=250.0, law="log", roughness_m=0.05,
                           profile=(S.WindLayer(500.0, 1.0, 2.0, 0.1), S.WindLayer(3000.0, 5.0, -3.0, 0.5)),
@@ -224,7 +230,10 @@ def _bases():
                                        speed_std_mps=3.0, xcg_std=0.01, wind_speed_std_mps=2.0,
                                        wind_from_std_deg=15.0),
     )
-    return {"simple_ins": a, "given start, flat, rk45, dgps": S.validate_scenario(b)}
+    # a loosely coupled receiver: its mode can switch to SA GPS (a tight one needs DGPS)
+    c = dataclasses.replace(a, gps=S.GpsConfig(mode="dgps", rate_hz=1.0))
+    return {"simple_ins": a, "given start, flat, rk45, dgps": S.validate_scenario(b),
+            "simple_ins with a loose dgps": S.validate_scenario(c)}
 
 
 @pytest.fixture(scope="module")

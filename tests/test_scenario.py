@@ -178,6 +178,14 @@ INVALID = [
     ("gcas.nz_g", 12.0, "[1, 9] g"),
     ("gps.mode", "glonass", "one of 'gps', 'dgps'"),
     ("gps.rate_hz", 0.0, "(0, 100] Hz"),
+    ("gps.coupling", "tightly", "did you mean 'tight'"),
+    ("gps.clock", "rubidium", "one of 'tcxo', 'ocxo'"),
+    ("gps.range_sigma_m", 0.0, "(0, 100] m"),
+    ("gps.rate_sigma_mps", -0.1, "(0, 10] m/s"),
+    ("gps.mask_deg", 70.0, "[0, 60] deg"),
+    ("gps.lever_arm_b_m", [1.0, 2.0], "a list of 3 numbers"),
+    ("gps.latency_s", -0.1, "[0, 1] s"),
+    ("gps.start_time_of_week_s", 700000.0, "[0, 604800] s"),
     ("terrain.name", "jacksbor", "did you mean 'jacksboro'"),
     ("terrain.name", "", "a path to a .hgt or .npz"),
     ("name", "", "a string of 1 to 200"),
@@ -643,6 +651,22 @@ def test_major_step_below_the_minimum_is_rejected(base_dict):
     err = _error(d)
     assert err.paths == ("simulation.major_step_s",) and "[0.0001, 0.1] s" in str(err)
     S.scenario_from_dict(_set(copy.deepcopy(base_dict), "simulation.major_step_s", 1e-4))
+
+
+def test_tight_coupling_needs_dgps_and_a_latency_within_one_epoch(base_dict):
+    from jaxnav.nav import receiver
+
+    assert S.GPS_CLOCKS == tuple(receiver.CLOCK_PRESETS)
+    d = _set(copy.deepcopy(base_dict), "gps", {"mode": "gps", "rate_hz": 1.0, "coupling": "tight"})
+    err = _error(d)
+    assert err.paths == ("gps.coupling",) and "needs mode = 'dgps'" in str(err)
+    d = _set(copy.deepcopy(base_dict), "gps", {"mode": "dgps", "rate_hz": 4.0, "coupling": "tight", "latency_s": 0.3})
+    err = _error(d)
+    assert err.paths == ("gps.latency_s",) and "1/rate_hz = 0.25 s" in str(err)
+    d = _set(copy.deepcopy(base_dict), "gps", {"mode": "dgps", "coupling": "tight", "lever_arm_b_m": [2.0, 0.5, -1.0]})
+    g = S.scenario_from_dict(d).gps
+    assert g.coupling == "tight" and g.lever_arm_b_m == (2.0, 0.5, -1.0)
+    assert S.scenario_from_dict(S.scenario_to_dict(S.scenario_from_dict(d))).gps == g  # TOML-dict round trip
 
 
 @pytest.mark.parametrize("rate_hz, ok", [(1.0, True), (4.0, True), (100.0, True), (3.0, False), (5e-324, False),

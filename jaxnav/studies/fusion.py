@@ -13,17 +13,20 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxnav import sim
 from jaxnav.studies.setup import closed_loop_setup
+from jaxnav.estimation import tight
 from jaxnav.estimation.ins_gps import FilterNoise, FusionSpec, true_noise
-from jaxnav.nav import gps
+from jaxnav.math import earth
+from jaxnav.nav import gps, receiver
 from jaxnav.nav.trajectory import Trajectory
 from jaxnav._config import f64 as _f64
 
-__all__ = ["FusionSetup", "gps_epochs", "setup_from_scenario"]
+__all__ = ["FusionSetup", "TightSetup", "gps_epochs", "tight_settings", "setup_from_scenario"]
 
 _F = jnp.float64
 
@@ -43,6 +46,71 @@ class FusionSetup(NamedTuple):
     spec: FusionSpec
     noise: FilterNoise
     samples_per_epoch: int
+
+
+class TightSetup(NamedTuple):
+    """A tightly coupled fusion study from a scenario (``[gps] coupling = "tight"``, :func:`setup_from_scenario`).
+
+    Attributes:
+        trajectory: truth :class:`~jaxnav.nav.trajectory.Trajectory` (as :class:`FusionSetup`'s, with the body
+            rates ``omega_lb_b_radps`` the antenna lever arm needs).
+        spec: :class:`jaxnav.estimation.tight.TightSpec` (truth side).
+        noise: :class:`jaxnav.estimation.tight.TightNoise` matching ``spec``
+            (:func:`jaxnav.estimation.tight.true_tight_noise`: the lever arm and latency modelled).
+        samples_per_epoch: IMU samples per filter epoch.
+        almanac: :class:`jaxnav.nav.gps.Almanac` (the shipped one).
+        t0_gps_s: GPS time of week at t = 0 [s] (``gps.start_time_of_week_s``).
+    """
+
+    trajectory: Trajectory
+    spec: tight.TightSpec
+    noise: tight.TightNoise
+    samples_per_epoch: int
+    almanac: gps.Almanac
+    t0_gps_s: float
+
+
+def tight_settings(scenario) -> dict:
+    """The SI settings of the tight coupling of a scenario's ``[gps]`` section (``None`` with ``coupling = "loose"``).
+
+    Returns:
+        ``{"clock": ClockAllan, "range_sigma_m", "rate_sigma_mps", "mask_rad", "lever_arm_b_m" (3,), "latency_s",
+        "t0_gps_s"}`` or None.
+    """
+    g = getattr(scenario, "gps", None)
+    if g is None or g.coupling != "tight":
+        return None
+    return {
+        "clock": receiver.CLOCK_PRESETS[g.clock],
+        "range_sigma_m": float(g.range_sigma_m),
+        "rate_sigma_mps": float(g.rate_sigma_mps),
+        "mask_rad": math.radians(g.mask_deg),
+        "lever_arm_b_m": tuple(float(x) for x in g.lever_arm_b_m),
+        "latency_s": float(g.latency_s),
+        "t0_gps_s": float(g.start_time_of_week_s),
+    }
+
+
+def _tight_setup(fs: FusionSetup, settings: dict) -> TightSetup:
+    """:class:`TightSetup` on a flown :class:`FusionSetup`: the body rates relative to L from the held gyro samples,
+
+        ω_lb^b(t_j) = ω_ib^b[j] − C_blᵀ (ω_ie^n + ω_en^n)   (the interval's held sample; the last repeated)
+
+    (Titterton & Weston, 2nd ed., §3.5), and the receiver of the settings with a switch-on clock of
+    σ_b = 100 m, σ_d = 1 m/s.
+    """
+    traj = fs.trajectory
+    nav = traj.nav
+    w_ib = jnp.concatenate([traj.omega_ib_b_radps, traj.omega_ib_b_radps[-1:]], axis=0)
+    w_in = jax.vmap(lambda la, h, v: earth.earth_rate_ned_radps(la) + earth.transport_rate_ned_radps(la, h, v))(
+        nav.lat_rad, nav.alt_m, nav.vel_ned_mps)
+    w_lb = w_ib - jnp.einsum("kji,kj->ki", nav.C_bl, w_in)
+    traj = traj._replace(omega_lb_b_radps=w_lb)
+    spec = tight.TightSpec(fs.spec, settings["clock"], _f64(100.0), _f64(1.0), _f64(settings["range_sigma_m"]),
+                           _f64(settings["rate_sigma_mps"]), _f64(settings["mask_rad"]),
+                           lever_arm_b_m=_f64(settings["lever_arm_b_m"]), latency_s=_f64(settings["latency_s"]))
+    return TightSetup(traj, spec, tight.true_tight_noise(spec), fs.samples_per_epoch, gps.default_almanac(),
+                      settings["t0_gps_s"])
 
 
 def gps_epochs(scenario) -> int:
@@ -73,8 +141,8 @@ def gps_epochs(scenario) -> int:
     return m
 
 
-def setup_from_scenario(scenario, *, max_time_s: float | None = None) -> FusionSetup:
-    """The INS/DGPS fusion study of a scenario (thesis App. B §6.4, Example_4).
+def setup_from_scenario(scenario, *, max_time_s: float | None = None) -> FusionSetup | TightSetup:
+    """The INS/DGPS fusion study of a scenario (thesis App. B §6.4, Example_4), loosely or tightly coupled.
 
     The scenario's truth is flown once in closed loop
     (:func:`jaxnav.sim.fly_truth`, every major step kept): sensor errors do
@@ -92,8 +160,13 @@ def setup_from_scenario(scenario, *, max_time_s: float | None = None) -> FusionS
         max_time_s: flight length [s] (default the scenario's
             ``simulation.max_time_s``); a whole number of GPS intervals.
 
+    With ``[gps] coupling = "tight"`` the same flight feeds the tightly coupled filter instead
+    (:class:`TightSetup`: draws by :func:`jaxnav.estimation.tight.simulate_tight_draws` with the setup's
+    ``almanac`` and ``t0_gps_s``, filtered by :func:`jaxnav.estimation.tight.run_tight_filter`), with the
+    receiver of the ``[gps]`` section (clock, σ_ρ, σ_ρ̇, elevation mask, antenna lever arm, latency).
+
     Returns:
-        :class:`FusionSetup`.
+        :class:`FusionSetup` (``coupling = "loose"``) or :class:`TightSetup` (``"tight"``).
 
     Raises:
         ValueError: without a DGPS receiver, with a GPS interval that is not a
@@ -122,4 +195,6 @@ def setup_from_scenario(scenario, *, max_time_s: float | None = None) -> FusionS
     for name in ("accel_bias_mps2", "gyro_bias_radps", "accel_scale_factor", "gyro_scale_factor"):
         if np.any(np.asarray(getattr(spec.ins.imu, name).mean) != 0.0):
             raise ValueError(f"setup_from_scenario: sensors.imu {name} mean must be zero (the filter starts at x̂ = 0)")
-    return FusionSetup(traj, spec, true_noise(spec), m)
+    fs = FusionSetup(traj, spec, true_noise(spec), m)
+    settings = tight_settings(scenario)
+    return fs if settings is None else _tight_setup(fs, settings)
