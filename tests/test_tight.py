@@ -589,6 +589,40 @@ def test_likelihood_fit_recovers_lever_arm_and_latency_within_their_standard_err
     assert np.all(np.abs(est - truth) < 3.0 * se_h)
 
 
+def test_elevation_dependent_sigma_is_simulated_and_modelled(lever_traj):
+    """σ_i = √(1 + (1.5 / sin E)²) m (1.8 m at the zenith, 8.7 m at the 10° mask), 200 draws: the filter that models
+    it has ν²/C ≈ 1 for the low (< 30°) and the high (> 50°) satellites alike and NEES/NIS in their bounds; one with
+    a constant σ of the same mean variance finds the low satellites' residuals too large and the high ones' too
+    small (the innovation statistics are computed before the gate, whose P_FA is set negligible here)."""
+    sp = _tspec()._replace(range_sigma_m=_f(1.0), range_sigma_elev_m=_f(1.5))
+    d = tt.simulate_tight_draws(lever_traj, sp, jax.random.key(5), N_DRAWS, PER_EPOCH, gps.default_almanac(), T0_GPS_S)
+    nav_n = jax.tree.map(lambda a: a[0, 1:], d.fusion.nav)
+    r_i = jax.vmap(lambda nav: tt._ecef_pos_vel(nav)[0])(nav_n)
+    el = np.degrees(np.asarray(jax.vmap(lambda r, la, lo, s: gps.look_angles(r, la, lo, s).elev_rad)(
+        r_i, nav_n.lat_rad, nav_n.lon_rad, d.sat_ecef_m[0])))  # (N, n_sat), the same sky in every draw
+    tr = np.asarray(d.tracked)
+    low, high = tr & (el < 30.0)[None], tr & (el > 50.0)[None]
+    assert low.sum() > 5000 and high.sum() > 5000
+    n_sat = tr.shape[-1]
+    gated = jax.jit(jax.vmap(lambda x, n: tt.run_tight_filter_gated(x, n, p_fa=1e-15), in_axes=(AX, None)))
+    noise = tt.true_tight_noise(sp)
+    res, g = gated(d, noise)
+    d2 = np.asarray(g.normalized_innovation_sq)[..., :n_sat]
+    for sel in (low, high):
+        assert abs(d2[sel].mean() - 1.0) < 0.05, d2[sel].mean()
+    ne = np.asarray(ig.nees(d.truth_state, res.x, res.P))
+    assert abs(ne.mean() / tt.N_STATES - 1.0) < 0.05 and abs(float(np.sum(res.nis) / np.sum(res.dof)) - 1.0) < 0.02
+    sig2 = (1.0 + (1.5 / np.sin(np.radians(np.maximum(el, 1.0)))) ** 2)[None].repeat(tr.shape[0], 0)[tr].mean()
+    flat = noise._replace(range_sigma_m=_f(np.sqrt(sig2)), range_sigma_elev_m=None)
+    _, g_flat = gated(d, flat)
+    d2f = np.asarray(g_flat.normalized_innovation_sq)[..., :n_sat]
+    assert d2f[low].mean() > 1.5 and d2f[high].mean() < 0.6, (d2f[low].mean(), d2f[high].mean())
+    with pytest.raises(ValueError, match="noise.range_sigma_elev_m"):
+        tt.run_tight_filter(_one(d), noise._replace(range_sigma_elev_m=_f(-1.0)))
+    with pytest.raises(ValueError, match="spec.range_sigma_elev_m"):
+        tt.true_tight_noise(sp._replace(range_sigma_elev_m=_f(-0.5)))
+
+
 # --- integrity: the innovation gate and RAIM exclusion ------------------------------------
 
 K_FAULT = 40  # the step starts at measurement epoch 40 (t_41)

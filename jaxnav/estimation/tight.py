@@ -146,6 +146,9 @@ class TightSpec(NamedTuple):
         lever_arm_b_m: (3,) GNSS antenna position relative to the IMU in body axes [m] (None: zero).
         latency_s: () GNSS latency Δ [s], 0 ≤ Δ ≤ T: the measurements delivered at t_k are those of the
             antenna at t_k − Δ (time-tagged by the receiver; None: zero).
+        range_sigma_elev_m: () b of the elevation-dependent pseudorange σ_i = √(σ_ρ² + (b / sin E_i)²)
+            (:func:`jaxnav.nav.receiver.elevation_sigma_m`, E_i the satellite's elevation at the true antenna;
+            None: σ_i = σ_ρ for every satellite) [m].
     """
 
     fusion: ig.FusionSpec
@@ -157,6 +160,7 @@ class TightSpec(NamedTuple):
     mask_rad: jax.Array
     lever_arm_b_m: jax.Array | None = None
     latency_s: jax.Array | None = None
+    range_sigma_elev_m: jax.Array | None = None
 
 
 class TightData(NamedTuple):
@@ -222,6 +226,8 @@ class TightNoise(NamedTuple):
         lever_arm_b_m: (3,) the antenna lever arm the filter models, body axes [m] (None: zero).
         latency_s: () the latency Δ the filter models, 0 ≤ Δ ≤ T (the span of the IMU buffer of
             :class:`TightData`) [s] (None: zero).
+        range_sigma_elev_m: () b of the elevation-dependent σ_i = √(σ_ρ² + (b / sin E_i)²) the filter assumes,
+            E_i at the INS position [m] (None: σ_ρ for every satellite).
     """
 
     ins: ig.FilterNoise
@@ -231,6 +237,7 @@ class TightNoise(NamedTuple):
     rate_sigma_mps: jax.Array
     lever_arm_b_m: jax.Array | None = None
     latency_s: jax.Array | None = None
+    range_sigma_elev_m: jax.Array | None = None
 
 
 # ---------------------------------------------------------------------------
@@ -283,6 +290,8 @@ def _check_spec(where: str, spec) -> None:
     if c is not None and not (-math.pi / 2 <= float(c) < math.pi / 2):
         raise ValueError(f"{where}: spec.mask_rad must be in [-pi/2, pi/2) rad, got {float(c)!r}")
     _lever_latency(where, "spec", spec.lever_arm_b_m, spec.latency_s)
+    if spec.range_sigma_elev_m is not None:
+        _check_positive(where, "spec.range_sigma_elev_m", spec.range_sigma_elev_m, allow_zero=True)
 
 
 def _check_noise(where: str, noise) -> TightNoise:
@@ -294,8 +303,12 @@ def _check_noise(where: str, noise) -> TightNoise:
     _check_positive(where, "noise.range_sigma_m", noise.range_sigma_m)
     _check_positive(where, "noise.rate_sigma_mps", noise.rate_sigma_mps)
     lever, lat = _lever_latency(where, "noise", noise.lever_arm_b_m, noise.latency_s)
+    b = noise.range_sigma_elev_m
+    if b is not None:
+        _check_positive(where, "noise.range_sigma_elev_m", b, allow_zero=True)
+        b = _f64(b)
     return TightNoise(ins, noise.clock, _f64(noise.clock_p0_sigma), _f64(noise.range_sigma_m),
-                      _f64(noise.rate_sigma_mps), lever, lat)
+                      _f64(noise.rate_sigma_mps), lever, lat, b)
 
 
 # ---------------------------------------------------------------------------
@@ -497,7 +510,13 @@ def simulate_tight_draw(draw_index, master_key, trajectory: Trajectory, spec: Ti
                                                           mask_rad=mask_rad))
         ri = per_sat(lambda a: receiver.pseudorange_rates(a, t_v, r_i, v_i, _f64(0.0), zero_key, noise_sigma_mps=0.0,
                                                           mask_rad=mask_rad))
-        eps = _f64(spec.range_sigma_m) * jax.random.normal(jax.random.fold_in(range_key, k), (n_sat,), dtype=_F)
+        z_rng = jax.random.normal(jax.random.fold_in(range_key, k), (n_sat,), dtype=_F)
+        if spec.range_sigma_elev_m is None:
+            eps = _f64(spec.range_sigma_m) * z_rng
+        else:
+            g_t = earth.ecef_to_geodetic(r_t)
+            el = gps.look_angles(r_t, g_t.lat_rad, g_t.lon_rad, pr.sat_ecef_m).elev_rad
+            eps = receiver.elevation_sigma_m(el, spec.range_sigma_m, spec.range_sigma_elev_m) * z_rng
         eps_dot = _f64(spec.rate_sigma_mps) * jax.random.normal(jax.random.fold_in(rate_key, k), (n_sat,), dtype=_F)
         rho = pr.range_m + clk[0] + eps
         rate = rr.range_rate_mps + clk[1] + eps_dot
@@ -760,7 +779,8 @@ def true_tight_noise(spec: TightSpec) -> TightNoise:
     lever, lat = _lever_latency("true_tight_noise", "spec", spec.lever_arm_b_m, spec.latency_s)
     return TightNoise(ig.true_noise(spec.fusion), spec.clock,
                       jnp.stack([_f64(spec.clock_bias_std_m), _f64(spec.clock_drift_std_mps)]),
-                      _f64(spec.range_sigma_m), _f64(spec.rate_sigma_mps), lever, lat)
+                      _f64(spec.range_sigma_m), _f64(spec.rate_sigma_mps), lever, lat,
+                      None if spec.range_sigma_elev_m is None else _f64(spec.range_sigma_elev_m))
 
 
 def _clock_sqrt(h, dt):
@@ -784,6 +804,8 @@ class _Model(NamedTuple):
     L_clk: jax.Array
     H_baro: jax.Array
     R_sqrt: jax.Array
+    range_sigma_m: jax.Array
+    range_sigma_elev_m: jax.Array | None
     state0: srkf.SRKFState
 
 
@@ -827,6 +849,8 @@ def _prepare(where: str, data, noise) -> tuple[_Model, tuple]:
         L_clk=_clock_sqrt(noise.clock, dt),
         H_baro=jnp.concatenate([ig.measurement_matrix()[3], jnp.zeros(2, _F)])[None],
         R_sqrt=jnp.diag(r_sqrt),
+        range_sigma_m=noise.range_sigma_m,
+        range_sigma_elev_m=noise.range_sigma_elev_m,
         state0=srkf.SRKFState(jnp.zeros(N_STATES, _F), jnp.diag(p0)),
     )
     navs = jax.tree_util.tree_map(lambda a: a[:-1], fus.nav)
@@ -847,6 +871,8 @@ def _step_model(model: _Model, xs):
     body rate at the time of validity t_{k+1} − Δ, :func:`body_rate_at`; the lever arm's turn over Δ,
     relative Δ |ω| ≲ 0.02, left out of H)
 
+    and R = diag(σ_baro, σ_1 … σ_n, σ_ρ̇ …) with σ_i = σ_ρ, or √(σ_ρ² + (b / sin E_i)²) with E_i the elevation at
+    the INS when ``noise.range_sigma_elev_m`` = b is given (:func:`jaxnav.nav.receiver.elevation_sigma_m`),
     with the rows of the absent barometer and the untracked satellites zero with unit noise
     (:func:`jaxnav.estimation.ins_gps._masked`).
     """
@@ -866,7 +892,14 @@ def _step_model(model: _Model, xs):
                                                model.lever_arm_b_m, model.latency_s)
     z = jnp.concatenate([z_baro[None], rho - rho_hat, rate - rate_hat])
     mask = jnp.concatenate([m_baro[None], tr, tr])
-    H_m, R_m, z_m = ig._masked(H, model.R_sqrt, z, mask)
+    R_sqrt = model.R_sqrt
+    if model.range_sigma_elev_m is not None:  # σ_i of each satellite's elevation at the INS
+        r_i, _ = _ecef_pos_vel(nav_n)
+        el = gps.look_angles(r_i, nav_n.lat_rad, nav_n.lon_rad, sat).elev_rad
+        sig = receiver.elevation_sigma_m(el, model.range_sigma_m, model.range_sigma_elev_m)
+        n_sat = sat.shape[0]
+        R_sqrt = R_sqrt.at[1 + jnp.arange(n_sat), 1 + jnp.arange(n_sat)].set(sig)
+    H_m, R_m, z_m = ig._masked(H, R_sqrt, z, mask)
     return Phi, Gam, H_m, R_m, z_m, mask
 
 
