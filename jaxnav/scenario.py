@@ -601,6 +601,15 @@ class GpsConfig:
         latency_s: delay of each measurement after its time of validity [s], 0 … 1/``rate_hz``.
         start_time_of_week_s: GPS time of week at t = 0 [s], 0…604800 (the satellites' positions in the
             shipped almanac; its reference time is 405504 s).
+        range_sigma_elev_m: b of the elevation-dependent σ_i = √(range_sigma_m² + (b / sin E_i)²) [m], 0…100
+            (0: the same σ for every satellite).
+        dropout_probability: per-epoch probability that a tracked satellite's signal is lost, [0, 0.5]
+            (a two-state Markov chain per satellite and draw, :func:`jaxnav.estimation.tight.random_dropouts`).
+        dropout_mean_s: mean length of a dropout [s], ≥ 1/``rate_hz`` … 3600.
+        fault_prn: PRN of a satellite whose pseudorange is faulted from ``fault_start_s`` on (0: none), 0…32.
+        fault_start_s: fault onset [s], ≥ 0.
+        fault_step_m: step β of the fault [m], within ±1000.
+        fault_ramp_mps: ramp β̇ of the fault [m/s], within ±100 (the pseudorange rate gains β̇ too).
     """
 
     mode: str = "dgps"
@@ -613,6 +622,13 @@ class GpsConfig:
     lever_arm_b_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency_s: float = 0.0
     start_time_of_week_s: float = 409104.0
+    range_sigma_elev_m: float = 0.0
+    dropout_probability: float = 0.0
+    dropout_mean_s: float = 5.0
+    fault_prn: int = 0
+    fault_start_s: float = 0.0
+    fault_step_m: float = 0.0
+    fault_ramp_mps: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -1540,6 +1556,9 @@ def _check_gps(g: GpsConfig):
     if g.coupling == "tight" and g.mode != "dgps":
         out.append(("coupling", f"'tight' needs mode = 'dgps' (the tight filter has no Selective Availability states); "
                                 f"got mode = {g.mode!r}"))
+    if g.dropout_mean_s < 1.0 / g.rate_hz * (1.0 - 1e-12):
+        out.append(("dropout_mean_s", f"got {g.dropout_mean_s!r}; allowed: ≥ 1/rate_hz = {1.0 / g.rate_hz!r} s "
+                                      f"(one epoch) … 3600 s"))
     if g.latency_s > 1.0 / g.rate_hz * (1.0 + 1e-12):
         out.append(("latency_s", f"got {g.latency_s!r}; allowed: 0 … 1/rate_hz = {1.0 / g.rate_hz!r} s (one epoch)"))
     return out
@@ -1556,6 +1575,13 @@ _GPS = _optional(_table(GpsConfig, {
     "lever_arm_b_m": _vec3(-50.0, 50.0, "m"),
     "latency_s": _number(0.0, 1.0, "s"),
     "start_time_of_week_s": _number(0.0, 604800.0, "s"),
+    "range_sigma_elev_m": _number(0.0, 100.0, "m"),
+    "dropout_probability": _number(0.0, 0.5),
+    "dropout_mean_s": _number(0.0, 3600.0, "s", lo_open=True),
+    "fault_prn": _integer(0, 32),
+    "fault_start_s": _number(0.0, 1e6, "s"),
+    "fault_step_m": _number(-1000.0, 1000.0, "m"),
+    "fault_ramp_mps": _number(-100.0, 100.0, "m/s"),
 }, check=_check_gps))
 
 

@@ -32,6 +32,8 @@ DRAW_RECEIVER_CLOCK       8  the GNSS receiver clock: the start ``fold_in(·, 0)
                              epoch k ``fold_in(·, k)``
 DRAW_GNSS_NOISE           9  the pseudorange and pseudorange-rate white noise (sub-streams
                              ``GNSS_NOISE_*``, then ``fold_in(·, epoch)``)
+DRAW_GNSS_DROPOUT        10  the random signal dropouts of the tracked satellites (one uniform
+                             array of (epochs, satellites) from the key itself)
 IMU_CONST_*              0…5 accel/gyro misalignment, scale factor, bias (one each)
 IMU_NOISE_*              0…6 accel/gyro white noise, Gauss–Markov and random-walk
                              drivers, and the stationary Gauss–Markov start
@@ -99,6 +101,7 @@ __all__ = [
     "DISPERSION_PARAMS",
     "DRAW_RECEIVER_CLOCK",
     "DRAW_GNSS_NOISE",
+    "DRAW_GNSS_DROPOUT",
     "GNSS_NOISE_RANGE",
     "GNSS_NOISE_RATE",
     "LEVELS",
@@ -135,6 +138,9 @@ DRAW_RECEIVER_CLOCK = 8
 ``fold_in(·, 0)``, the step into epoch k from ``fold_in(·, k)``."""
 DRAW_GNSS_NOISE = 9
 """Sub-key of the pseudorange and pseudorange-rate white noise (sub-streams ``GNSS_NOISE_*``)."""
+DRAW_GNSS_DROPOUT = 10
+"""Sub-key of the random signal dropouts (:func:`jaxnav.estimation.tight.random_dropouts`, used by
+:func:`jaxnav.studies.fusion.simulate_tight_study`)."""
 
 # --- level 2a: the IMU error constants, fold_in(imu_errors_key, id) ------------------
 

@@ -29,7 +29,7 @@ PINNED = {
     "TURB_NOISE_U": 0, "TURB_NOISE_V": 1, "TURB_NOISE_W": 2, "TURB_NOISE_P": 3, "TURB_NOISE_Q": 4,
     "TURB_NOISE_R": 5, "TURB_NOISE_INIT": 6,
     "DISPERSION_PARAMS": 1,
-    "DRAW_RECEIVER_CLOCK": 8, "DRAW_GNSS_NOISE": 9,
+    "DRAW_RECEIVER_CLOCK": 8, "DRAW_GNSS_NOISE": 9, "DRAW_GNSS_DROPOUT": 10,
     "GNSS_NOISE_RANGE": 0, "GNSS_NOISE_RATE": 1,
 }
 # the order of the drawn fields in the tuple whose positions used to be their ids

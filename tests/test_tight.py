@@ -623,6 +623,56 @@ def test_elevation_dependent_sigma_is_simulated_and_modelled(lever_traj):
         tt.true_tight_noise(sp._replace(range_sigma_elev_m=_f(-0.5)))
 
 
+def test_random_dropouts_follow_their_markov_chain():
+    """p = 0.02 per epoch, mean outage L = 5 epochs, 1000 draws × 300 epochs × 31 satellites: lost at every epoch
+    with the stationary probability p / (p + 1/L) = 0.0909, outage lengths geometric with mean 5, and the chain's
+    two transition probabilities, all against their analytic values (binomial and sampling errors)."""
+    p, L = 0.02, 5.0
+    lost = np.asarray(jax.jit(jax.vmap(lambda k: tt.random_dropouts(k, 300, 31, p, L)))(
+        jax.random.split(jax.random.key(11), 1000)))
+    pi = p / (p + 1.0 / L)
+    np.testing.assert_allclose(lost.mean(axis=(0, 2))[[0, 150, 299]], pi, atol=4 * np.sqrt(pi * (1 - pi) / 31000))
+    a, b = lost[:, :-1], lost[:, 1:]
+    np.testing.assert_allclose((~a & b).sum() / (~a).sum(), p, rtol=0.02)
+    np.testing.assert_allclose((a & ~b).sum() / a.sum(), 1.0 / L, rtol=0.02)
+    # run lengths of the outages that start and end inside the record
+    x = lost[:20].transpose(0, 2, 1).reshape(-1, 300).astype(np.int8)
+    d = np.diff(x, axis=1)
+    starts, ends = np.nonzero(d == 1), np.nonzero(d == -1)
+    lengths = []
+    for r in range(x.shape[0]):
+        s_r, e_r = starts[1][starts[0] == r], ends[1][ends[0] == r]
+        e_r = e_r[e_r > (s_r[0] if s_r.size else 10**9)]
+        lengths += list(e_r[: s_r.size] - s_r[: e_r.size])
+    lengths = np.asarray(lengths)
+    assert lengths.size > 1000
+    np.testing.assert_allclose(lengths.mean(), L, rtol=4 * np.sqrt(L * (L - 1)) / L / np.sqrt(lengths.size))
+    with pytest.raises(ValueError, match="loss_probability"):
+        tt.random_dropouts(jax.random.key(0), 10, 3, 1.5, 5.0)
+    with pytest.raises(ValueError, match="mean_outage_epochs"):
+        tt.random_dropouts(jax.random.key(0), 10, 3, 0.1, 0.5)
+
+
+def test_per_draw_dropouts_keep_the_filter_consistent(draws):
+    """Each draw with its own dropouts (p = 0.05, L = 4 s): the filter's rows follow the draw's tracking, NEES and
+    NIS stay in their bounds, and the compiled program is the same as for the full sky."""
+    n_ep, n_sat = draws.rho_m.shape[1:]
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(12), i))(jnp.arange(N_DRAWS))
+    lost = jax.vmap(lambda k: tt.random_dropouts(k, n_ep, n_sat, 0.05, 4.0))(keys)
+    d = tt.with_tracking(draws, outage=lost)
+    tr = np.asarray(d.tracked)
+    assert np.array_equal(tr, np.asarray(draws.visible) & ~np.asarray(lost))
+    assert len({tuple(t.sum(-1)) for t in tr[:20]}) == 20  # every draw its own counts
+    _run(draws, tt.true_tight_noise(_tspec()))  # the full sky's program (compiled, or from the cache)
+    n_programs = _run._cache_size()
+    res = _run(d, tt.true_tight_noise(_tspec()))
+    assert _run._cache_size() == n_programs
+    np.testing.assert_array_equal(np.asarray(res.dof), 1.0 + 2.0 * tr.sum(-1))
+    ne = np.asarray(ig.nees(d.truth_state, res.x, res.P))
+    assert abs(ne.mean() / tt.N_STATES - 1.0) < 0.05
+    assert abs(float(np.sum(res.nis) / np.sum(res.dof)) - 1.0) < 0.02
+
+
 # --- integrity: the innovation gate and RAIM exclusion ------------------------------------
 
 K_FAULT = 40  # the step starts at measurement epoch 40 (t_41)

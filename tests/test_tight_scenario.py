@@ -68,3 +68,39 @@ def test_tight_and_loose_both_consistent_on_the_shipped_fusion_scenario(tight_st
     _consistent(d.fusion.truth_state, lres, 22)
     ign = run(d, ts.noise._replace(lever_arm_b_m=None, latency_s=None))
     assert float(np.mean(ig.nees(d.truth_state, ign.x, ign.P))) > 10.0 * tt.N_STATES
+
+
+def test_scenario_dropouts_and_fault_reach_the_draws():
+    """``dropout_probability``, ``dropout_mean_s`` and a ``fault_prn`` step: each draw has its own dropouts at the
+    configured rate, the faulted satellite's pseudorange carries the step from ``fault_start_s`` on (the same draws
+    without the fault differ by exactly that), an unknown PRN is refused by name, and draw i depends on (key, i)."""
+    scn = S.load_example("ins_dgps_fusion")
+    gps_cfg = dataclasses.replace(scn.gps, coupling="tight", dropout_probability=0.05, dropout_mean_s=4.0,
+                                  fault_prn=int(np.asarray(gps_almanac().prn)[3]), fault_start_s=20.0,
+                                  fault_step_m=20.0)
+    ts = fusion.setup_from_scenario(dataclasses.replace(scn, gps=gps_cfg), max_time_s=40.0)
+    assert ts.dropout == (0.05, 4.0) and ts.fault[0] == 3
+    d = fusion.simulate_tight_study(ts, jax.random.key(1), 20)
+    clean = fusion.simulate_tight_study(ts._replace(fault=None, dropout=None), jax.random.key(1), 20)
+    lost = np.asarray(clean.visible) & ~np.asarray(d.tracked)
+    pi = 0.05 / (0.05 + 0.25)
+    assert abs(lost.sum() / np.asarray(clean.visible).sum() - pi) < 0.05
+    assert len({tuple(x.sum(-1)) for x in np.asarray(d.tracked)}) == 20
+    t = np.asarray(d.fusion.t_s[1:])
+    diff = np.asarray(d.rho_m) - np.asarray(clean.rho_m)
+    np.testing.assert_array_equal(diff[:, t >= 20.0, 3], 20.0)
+    diff[:, t >= 20.0, 3] = 0.0
+    np.testing.assert_array_equal(diff, 0.0)
+    one = fusion.simulate_tight_study(ts, jax.random.key(1), 1, draw_offset=7)
+    np.testing.assert_array_equal(np.asarray(one.tracked[0]), np.asarray(d.tracked[7]))
+    missing = sorted(set(range(1, 33)) - set(np.asarray(gps_almanac().prn).tolist()))  # the shipped almanac: PRN 24
+    assert missing
+    bad = dataclasses.replace(gps_cfg, fault_prn=missing[0])
+    with pytest.raises(ValueError, match="gps.fault_prn"):
+        fusion.setup_from_scenario(dataclasses.replace(scn, gps=bad), max_time_s=40.0)
+
+
+def gps_almanac():
+    from jaxnav.nav import gps
+
+    return gps.default_almanac()

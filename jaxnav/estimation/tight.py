@@ -103,6 +103,7 @@ __all__ = [
     "TightNoise",
     "tracking_mask",
     "with_tracking",
+    "random_dropouts",
     "simulate_tight_draw",
     "simulate_tight_draws",
     "measurement_function",
@@ -359,14 +360,60 @@ def tracking_mask(visible, max_satellites=None, outage=None) -> jax.Array:
 
 
 def with_tracking(data: TightData, max_satellites=None, outage=None) -> TightData:
-    """The same draw with another tracking (:func:`tracking_mask` of its visibility); the measurements are unchanged."""
+    """The same draw with another tracking (:func:`tracking_mask` of its visibility); the measurements are unchanged.
+
+    With a batch of draws, ``outage`` may also be (D, N, n_sat), one per draw (e.g. :func:`random_dropouts`).
+    """
     if not isinstance(data, TightData):
         raise ValueError(f"with_tracking: data must be a TightData, got {type(data).__name__}")
-    if data.visible.ndim == 3:  # a batch of draws
-        tr = jax.vmap(lambda v: tracking_mask(v, max_satellites, outage))(data.visible)
+    if data.visible.ndim == 3:  # a batch of draws; an outage of shape (D, N, n_sat) is one per draw
+        if outage is not None and np.ndim(outage) == 3:
+            tr = jax.vmap(lambda v, o: tracking_mask(v, max_satellites, o))(data.visible, jnp.asarray(outage, bool))
+        else:
+            tr = jax.vmap(lambda v: tracking_mask(v, max_satellites, outage))(data.visible)
     else:
         tr = tracking_mask(data.visible, max_satellites, outage)
     return data._replace(tracked=tr)
+
+
+def random_dropouts(key, n_epochs: int, n_sat: int, loss_probability: float, mean_outage_epochs: float) -> jax.Array:
+    """Random signal dropouts of one draw: each satellite's track a two-state Markov chain over the epochs.
+
+        P(lost at k+1 | tracked at k) = p,   P(reacquired at k+1 | lost at k) = q = 1 / L
+
+    with the chain started in its stationary law, P(lost) = p / (p + q) at every epoch, and outages of
+    geometric length, mean L epochs (the Gilbert–Elliott channel; Gilbert, *Bell Syst. Tech. J.* 39, 1960).
+    The satellites are independent. The result is an ``outage`` for :func:`tracking_mask` /
+    :func:`with_tracking` (vmap over draws with a key each, e.g. ``jax.random.fold_in(key, draw_index)``).
+
+    Args:
+        key: PRNG key of the draw.
+        n_epochs, n_sat: static ints, the shape.
+        loss_probability: p per epoch, in [0, 1).
+        mean_outage_epochs: L ≥ 1, the mean outage length in epochs.
+
+    Returns:
+        (n_epochs, n_sat) bool, True where the satellite is lost.
+    """
+    for name, v in (("n_epochs", n_epochs), ("n_sat", n_sat)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"random_dropouts: {name} must be an int >= 1, got {v!r}")
+    p_c, l_c = _concrete(loss_probability), _concrete(mean_outage_epochs)
+    if p_c is not None and not (np.shape(p_c) == () and 0.0 <= float(p_c) < 1.0):
+        raise ValueError(f"random_dropouts: loss_probability must be a probability in [0, 1), got {loss_probability!r}")
+    if l_c is not None and not (np.shape(l_c) == () and float(l_c) >= 1.0):
+        raise ValueError(f"random_dropouts: mean_outage_epochs must be >= 1, got {mean_outage_epochs!r}")
+    p = _f64(loss_probability)
+    q = 1.0 / _f64(mean_outage_epochs)
+    u = jax.random.uniform(key, (n_epochs, n_sat), dtype=_F)
+    lost0 = u[0] < p / (p + q)
+
+    def step(lost, u_k):
+        nxt = jnp.where(lost, u_k >= q, u_k < p)
+        return nxt, nxt
+
+    _, rest = jax.lax.scan(step, lost0, u[1:])
+    return jnp.concatenate([lost0[None], rest], axis=0)
 
 
 # ---------------------------------------------------------------------------

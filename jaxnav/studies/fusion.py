@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav import sim
+from jaxnav import sim, streams
 from jaxnav.studies.setup import closed_loop_setup
 from jaxnav.estimation import tight
 from jaxnav.estimation.ins_gps import FilterNoise, FusionSpec, true_noise
@@ -26,7 +26,7 @@ from jaxnav.nav import gps, receiver
 from jaxnav.nav.trajectory import Trajectory
 from jaxnav._config import f64 as _f64
 
-__all__ = ["FusionSetup", "TightSetup", "gps_epochs", "tight_settings", "setup_from_scenario"]
+__all__ = ["FusionSetup", "TightSetup", "gps_epochs", "tight_settings", "setup_from_scenario", "simulate_tight_study"]
 
 _F = jnp.float64
 
@@ -60,6 +60,9 @@ class TightSetup(NamedTuple):
         samples_per_epoch: IMU samples per filter epoch.
         almanac: :class:`jaxnav.nav.gps.Almanac` (the shipped one).
         t0_gps_s: GPS time of week at t = 0 [s] (``gps.start_time_of_week_s``).
+        dropout: ``(p, L)``, the per-epoch loss probability and the mean outage in epochs, or None.
+        fault: ``(satellite index, start [s], step [m], ramp [m/s])`` on the almanac's satellite of
+            ``gps.fault_prn``, or None.
     """
 
     trajectory: Trajectory
@@ -68,6 +71,8 @@ class TightSetup(NamedTuple):
     samples_per_epoch: int
     almanac: gps.Almanac
     t0_gps_s: float
+    dropout: tuple | None = None
+    fault: tuple | None = None
 
 
 def tight_settings(scenario) -> dict:
@@ -75,7 +80,8 @@ def tight_settings(scenario) -> dict:
 
     Returns:
         ``{"clock": ClockAllan, "range_sigma_m", "rate_sigma_mps", "mask_rad", "lever_arm_b_m" (3,), "latency_s",
-        "t0_gps_s"}`` or None.
+        "t0_gps_s", "range_sigma_elev_m", "dropout": (p, L epochs) or None, "fault": (PRN, start, step, ramp) or
+        None}`` or None.
     """
     g = getattr(scenario, "gps", None)
     if g is None or g.coupling != "tight":
@@ -88,6 +94,11 @@ def tight_settings(scenario) -> dict:
         "lever_arm_b_m": tuple(float(x) for x in g.lever_arm_b_m),
         "latency_s": float(g.latency_s),
         "t0_gps_s": float(g.start_time_of_week_s),
+        "range_sigma_elev_m": float(g.range_sigma_elev_m),
+        "dropout": None if g.dropout_probability == 0.0 else (float(g.dropout_probability),
+                                                              float(g.dropout_mean_s) * float(g.rate_hz)),
+        "fault": None if g.fault_prn == 0 else (int(g.fault_prn), float(g.fault_start_s), float(g.fault_step_m),
+                                                float(g.fault_ramp_mps)),
     }
 
 
@@ -106,11 +117,55 @@ def _tight_setup(fs: FusionSetup, settings: dict) -> TightSetup:
         nav.lat_rad, nav.alt_m, nav.vel_ned_mps)
     w_lb = w_ib - jnp.einsum("kji,kj->ki", nav.C_bl, w_in)
     traj = traj._replace(omega_lb_b_radps=w_lb)
+    b = settings["range_sigma_elev_m"]
     spec = tight.TightSpec(fs.spec, settings["clock"], _f64(100.0), _f64(1.0), _f64(settings["range_sigma_m"]),
                            _f64(settings["rate_sigma_mps"]), _f64(settings["mask_rad"]),
-                           lever_arm_b_m=_f64(settings["lever_arm_b_m"]), latency_s=_f64(settings["latency_s"]))
-    return TightSetup(traj, spec, tight.true_tight_noise(spec), fs.samples_per_epoch, gps.default_almanac(),
-                      settings["t0_gps_s"])
+                           lever_arm_b_m=_f64(settings["lever_arm_b_m"]), latency_s=_f64(settings["latency_s"]),
+                           range_sigma_elev_m=None if b == 0.0 else _f64(b))
+    almanac = gps.default_almanac()
+    fault = settings["fault"]
+    if fault is not None:
+        prns = [int(x) for x in np.asarray(almanac.prn)]
+        if fault[0] not in prns:
+            raise ValueError(f"setup_from_scenario: gps.fault_prn = {fault[0]} is not in the almanac; allowed: "
+                             f"0 (no fault) or one of {prns}")
+        fault = (prns.index(fault[0]),) + fault[1:]
+    return TightSetup(traj, spec, tight.true_tight_noise(spec), fs.samples_per_epoch, almanac, settings["t0_gps_s"],
+                      settings["dropout"], fault)
+
+
+def simulate_tight_study(ts: TightSetup, key, n_draws: int, *, draw_offset: int = 0) -> tight.TightData:
+    """The draws of a tightly coupled study with the scenario's dropouts and fault.
+
+        data = simulate_tight_draws(…),  lost_i = random_dropouts(fold_in(draw_key(key, i), DRAW_GNSS_DROPOUT), …),
+        tracked = visible ∧ ¬lost,  then with_fault(data, satellite, start, step, ramp)
+
+    (:func:`jaxnav.estimation.tight.simulate_tight_draws`, :func:`~jaxnav.estimation.tight.random_dropouts`,
+    :func:`~jaxnav.estimation.tight.with_fault`): draw i depends on (key, i) only.
+
+    Args:
+        ts: :class:`TightSetup`.
+        key: master PRNG key.
+        n_draws, draw_offset: the draws' indices ``draw_offset …``.
+
+    Returns:
+        :class:`jaxnav.estimation.tight.TightData` with a leading draw axis.
+    """
+    if not isinstance(ts, TightSetup):
+        raise ValueError(f"simulate_tight_study: ts must be a TightSetup (coupling = 'tight'), got {type(ts).__name__}")
+    data = tight.simulate_tight_draws(ts.trajectory, ts.spec, key, n_draws, ts.samples_per_epoch, ts.almanac,
+                                      ts.t0_gps_s, draw_offset=draw_offset)
+    if ts.dropout is not None:
+        n_ep, n_sat = data.rho_m.shape[1:]
+        p, L = ts.dropout
+        idx = jnp.arange(draw_offset, draw_offset + n_draws, dtype=jnp.int64)
+        keys = jax.vmap(lambda i: jax.random.fold_in(streams.draw_key(key, i), streams.DRAW_GNSS_DROPOUT))(idx)
+        lost = jax.vmap(lambda k: tight.random_dropouts(k, n_ep, n_sat, p, L))(keys)
+        data = tight.with_tracking(data, outage=lost)
+    if ts.fault is not None:
+        sat, start, step, ramp = ts.fault
+        data = tight.with_fault(data, sat, start, step_m=step, ramp_mps=ramp)
+    return data
 
 
 def gps_epochs(scenario) -> int:
