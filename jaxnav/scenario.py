@@ -605,7 +605,7 @@ class GpsConfig:
             (0: the same σ for every satellite).
         dropout_probability: per-epoch probability that a tracked satellite's signal is lost, [0, 0.5]
             (a two-state Markov chain per satellite and draw, :func:`jaxnav.estimation.tight.random_dropouts`).
-        dropout_mean_s: mean length of a dropout [s], ≥ 1/``rate_hz`` … 3600.
+        dropout_mean_s: mean length of a dropout [s], ≥ 1/``rate_hz`` (checked with dropouts on) … 3600.
         fault_prn: PRN of a satellite whose pseudorange is faulted from ``fault_start_s`` on (0: none), 0…32.
         fault_start_s: fault onset [s], ≥ 0.
         fault_step_m: step β of the fault [m], within ±1000.
@@ -1556,7 +1556,7 @@ def _check_gps(g: GpsConfig):
     if g.coupling == "tight" and g.mode != "dgps":
         out.append(("coupling", f"'tight' needs mode = 'dgps' (the tight filter has no Selective Availability states); "
                                 f"got mode = {g.mode!r}"))
-    if g.dropout_mean_s < 1.0 / g.rate_hz * (1.0 - 1e-12):
+    if g.dropout_probability > 0.0 and g.dropout_mean_s < 1.0 / g.rate_hz * (1.0 - 1e-12):
         out.append(("dropout_mean_s", f"got {g.dropout_mean_s!r}; allowed: ≥ 1/rate_hz = {1.0 / g.rate_hz!r} s "
                                       f"(one epoch) … 3600 s"))
     if g.latency_s > 1.0 / g.rate_hz * (1.0 + 1e-12):

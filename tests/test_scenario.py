@@ -667,6 +667,10 @@ def test_tight_coupling_needs_dgps_and_a_latency_within_one_epoch(base_dict):
     d = _set(copy.deepcopy(base_dict), "gps", {"mode": "dgps", "rate_hz": 4.0, "coupling": "tight", "latency_s": 0.3})
     err = _error(d)
     assert err.paths == ("gps.latency_s",) and "1/rate_hz = 0.25 s" in str(err)
+    d = _set(copy.deepcopy(base_dict), "gps", {"mode": "dgps", "rate_hz": 1.0, "dropout_probability": 0.1,
+                                                "dropout_mean_s": 0.5})
+    err = _error(d)
+    assert err.paths == ("gps.dropout_mean_s",) and "1/rate_hz = 1.0 s" in str(err)
     d = _set(copy.deepcopy(base_dict), "gps", {"mode": "dgps", "coupling": "tight", "lever_arm_b_m": [2.0, 0.5, -1.0]})
     g = S.scenario_from_dict(d).gps
     assert g.coupling == "tight" and g.lever_arm_b_m == (2.0, 0.5, -1.0)
