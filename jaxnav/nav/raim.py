@@ -257,7 +257,9 @@ def raim_fde(sat_ecef_m, rho_m, tracked, x0, sigma_m, *, p_fa: float = 1e-3, p_m
     x = jnp.where(exclude, x_sub[j_best], x_all)
     final = tr & (jnp.arange(n_sat, dtype=jnp.int32) != excluded)
     n_final = jnp.sum(final.astype(jnp.int32))
-    _, _, g_f, w_f = wls_fix(sat, rho_m, final, x, sigma_m, n_iter=1)
+    # the final set's geometry at its fix (no further Gauss–Newton step)
+    g_f = _geometry(sat, x[:3])[1]
+    w_f = final.astype(_F) / jnp.broadcast_to(_f64(sigma_m), (n_sat,)) ** 2
     hpl = _hpl(x, g_f, w_f, n_final, thresholds, k_md)
     return RaimResult(pos_ecef_m=x[:3], clock_m=x[3], n_used=n_final, test_statistic=sse,
                       threshold=jnp.where(available, T_all, jnp.inf), detected=detected, excluded=excluded,
